@@ -1,0 +1,3 @@
+"""zone: teacher-student curriculum generation with the ZONE techniques (REJECT, GRAD)."""
+
+__version__ = "0.1.0"

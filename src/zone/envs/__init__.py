@@ -1,0 +1,1 @@
+"""Worlds the students and teachers act in."""

@@ -1,0 +1,153 @@
+"""The student's world: MiniGrid's maze navigation, as pure JAX functions.
+
+The rules are MiniGrid's (Farama ``minigrid``, the environment PAIRED and its successors use),
+and a test drives both side by side:
+
+- 7 actions; only left, right and forward act (pickup, drop, toggle and done change nothing).
+- Forward moves into a free cell or onto the goal; a wall blocks it.
+- Reaching the goal ends the episode with reward ``1 - 0.9 * t / max_steps``, ``t`` counted from
+  1; the episode is cut at ``max_steps`` with reward 0.
+- The observation is the egocentric ``view x view`` window with the agent at the bottom centre
+  facing up, walls see-through, cells beyond the border seen as walls, encoded as MiniGrid's
+  (object, colour, state) triple and indexed ``image[x, y, channel]`` exactly as MiniGrid
+  returns it. The agent's own cell reads as empty, as in MiniGrid.
+
+After an episode ends, ``step`` replays the same level (auto-replay) and returns the first
+observation of the new episode, as rollouts want.
+"""
+
+from __future__ import annotations
+
+from enum import IntEnum
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from zone.envs.maze.level import Level
+
+# MiniGrid's OBJECT_TO_IDX and COLOR_TO_IDX entries for what a maze holds.
+EMPTY, WALL, GOAL = 1, 2, 8
+GREY, GREEN = 5, 1
+NUM_OBJECT_IDS = 11
+OBJECT_COLOUR = jnp.zeros(NUM_OBJECT_IDS, jnp.uint8).at[WALL].set(GREY).at[GOAL].set(GREEN)
+
+# Unit steps for directions 0 right, 1 down, 2 left, 3 up, as (dx, dy).
+DIRECTION_STEPS = ((1, 0), (0, 1), (-1, 0), (0, -1))
+DIR_TO_VEC = jnp.array(DIRECTION_STEPS, dtype=jnp.int32)
+NUM_DIRECTIONS = 4
+
+# MiniGrid's reward on reaching the goal: 1 - GOAL_REWARD_DECAY * t / max_steps.
+GOAL_REWARD_DECAY = 0.9
+
+
+class Actions(IntEnum):
+    LEFT = 0
+    RIGHT = 1
+    FORWARD = 2
+    PICKUP = 3
+    DROP = 4
+    TOGGLE = 5
+    DONE = 6
+
+
+NUM_ACTIONS = len(Actions)
+
+
+@struct.dataclass
+class Observation:
+    """image: (view, view, 3) uint8, indexed [x, y, channel]; agent_dir: () int32."""
+
+    image: jax.Array
+    agent_dir: jax.Array
+
+
+@struct.dataclass
+class State:
+    """The world state. ``grid`` holds object ids of the whole level, walled and padded."""
+
+    level: Level
+    grid: jax.Array
+    agent_pos: jax.Array
+    agent_dir: jax.Array
+    time: jax.Array
+
+
+class Maze:
+    """The maze world for a fixed view size and episode limit (any grid size).
+
+    Args:
+        max_steps: the episode limit (PAIRED: 250 on training levels, 2 * size**2 on held-out).
+        view_size: the side of the agent's square view (odd).
+    """
+
+    def __init__(self, max_steps: int = 250, view_size: int = 5):
+        if view_size % 2 != 1:
+            raise ValueError(f"view_size must be odd, got {view_size}")
+        self.max_steps = max_steps
+        self.view_size = view_size
+        # Enough padding that every view window stays inside the padded grid.
+        self.pad = view_size
+        centre = view_size // 2
+        vx, vy = jnp.meshgrid(jnp.arange(view_size), jnp.arange(view_size), indexing="ij")
+        # View cell (vx, vy) lies `right` cells to the agent's right and `ahead` cells ahead.
+        self._view_right = vx - centre
+        self._view_ahead = view_size - 1 - vy
+        self._agent_view_cell = (centre, view_size - 1)
+
+    def _padded_grid(self, level: Level) -> jax.Array:
+        interior = jnp.where(level.wall_map, WALL, EMPTY).astype(jnp.uint8)
+        interior = interior.at[level.goal_pos[1], level.goal_pos[0]].set(GOAL)
+        # The level's own border and everything beyond it read as walls, as in MiniGrid.
+        return jnp.pad(interior, self.pad, constant_values=WALL)
+
+    def observe(self, state: State) -> Observation:
+        forward = DIR_TO_VEC[state.agent_dir]
+        right = DIR_TO_VEC[(state.agent_dir + 1) % NUM_DIRECTIONS]
+        x = state.agent_pos[0] + self.pad + self._view_right * right[0] + self._view_ahead * forward[0]
+        y = state.agent_pos[1] + self.pad + self._view_right * right[1] + self._view_ahead * forward[1]
+        objects = state.grid[y, x].at[self._agent_view_cell].set(EMPTY)
+        image = jnp.stack(
+            [objects, OBJECT_COLOUR[objects], jnp.zeros_like(objects)], axis=-1
+        )
+        return Observation(image=image, agent_dir=state.agent_dir)
+
+    def reset_to_level(self, key: jax.Array, level: Level) -> tuple[Observation, State]:
+        """Starts an episode on ``level``. ``key`` is unused: the level fixes everything."""
+        del key
+        state = State(
+            level=level,
+            grid=self._padded_grid(level),
+            agent_pos=level.agent_pos.astype(jnp.int32),
+            agent_dir=level.agent_dir.astype(jnp.int32),
+            time=jnp.zeros((), jnp.int32),
+        )
+        return self.observe(state), state
+
+    def step(self, key: jax.Array, state: State, action: jax.Array):
+        """One step, then auto-replay of the same level if the episode ended.
+
+        Returns:
+            (obs, state, reward, done, info): ``reward`` float32, ``done`` bool, and ``info`` a
+            dict with ``solved`` (the goal was reached) and ``truncated`` (the time limit ended
+            it without reaching the goal).
+        """
+        del key
+        ahead = state.agent_pos + DIR_TO_VEC[state.agent_dir]
+        ahead_object = state.grid[ahead[1] + self.pad, ahead[0] + self.pad]
+        moves = (action == Actions.FORWARD) & (ahead_object != WALL)
+        turn = jnp.where(action == Actions.LEFT, -1, jnp.where(action == Actions.RIGHT, 1, 0))
+        time = state.time + 1
+        solved = moves & (ahead_object == GOAL)
+        truncated = ~solved & (time >= self.max_steps)
+        done = solved | truncated
+        reward = jnp.where(solved, 1.0 - GOAL_REWARD_DECAY * time / self.max_steps, 0.0)
+
+        level = state.level
+        state = state.replace(
+            agent_pos=jnp.where(done, level.agent_pos, jnp.where(moves, ahead, state.agent_pos)),
+            agent_dir=jnp.where(done, level.agent_dir, (state.agent_dir + turn) % NUM_DIRECTIONS),
+            time=jnp.where(done, 0, time),
+        )
+        info = {"solved": solved, "truncated": truncated}
+        return self.observe(state), state, reward.astype(jnp.float32), done, info
