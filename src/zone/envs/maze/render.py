@@ -39,8 +39,10 @@ def render(walls, goal, agent=None, direction=0, tile: int = TILE) -> np.ndarray
     gx, gy = (int(v) + 1 for v in np.asarray(goal))
     cells[gy, gx] = GOAL_RGB
     image = np.repeat(np.repeat(cells, tile, axis=0), tile, axis=1)
-    image[::tile, :] = np.where(walls.repeat(tile, 1)[::tile, :, None], image[::tile, :], GRID_LINE_RGB)
-    image[:, ::tile] = np.where(walls.repeat(tile, 0)[:, ::tile, None], image[:, ::tile], GRID_LINE_RGB)
+    rows, cols = np.indices(image.shape[:2])
+    on_line = (rows % tile == 0) | (cols % tile == 0)
+    floor = ~np.repeat(np.repeat(walls, tile, axis=0), tile, axis=1)
+    image[on_line & floor] = GRID_LINE_RGB
     if agent is not None:
         ax, ay = (int(v) + 1 for v in np.asarray(agent))
         patch = image[ay * tile:(ay + 1) * tile, ax * tile:(ax + 1) * tile]

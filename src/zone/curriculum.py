@@ -1,0 +1,135 @@
+"""One training update is the paper's Algorithm 1; a chunk of updates is one ``lax.scan``.
+
+    propose K tasks -> the student acts on them -> score each task -> train student -> train teacher
+
+The whole update, and a chunk of several, compiles to one program; Python only runs between
+chunks (logging, evaluation, checkpoints).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+from flax.training.train_state import TrainState
+
+from zone import ppo, rollout
+from zone.envs.maze.env import Maze, Observation
+from zone.envs.maze.level import Level
+from zone.envs.maze.solver import solve
+from zone.nets import StudentNet
+from zone.teachers.base import Teacher
+
+
+@struct.dataclass
+class CurriculumState:
+    """Everything a run carries from one update to the next (and checkpoints)."""
+
+    student: TrainState
+    teacher: Any
+    key: jax.Array
+    update: jax.Array
+
+
+class Curriculum:
+    """Binds a world, a teacher and a student into Algorithm 1.
+
+    Args:
+        env: the student's world.
+        teacher: proposes levels (``zone.teachers.base.Teacher``).
+        net: the student network.
+        ppo_config: the student's PPO settings (``num_steps`` per rollout).
+        num_levels: K, the tasks per update (one parallel environment each).
+    """
+
+    def __init__(self, env: Maze, teacher: Teacher, net: StudentNet, ppo_config: ppo.PPOConfig,
+                 num_levels: int):
+        self.env, self.teacher, self.net = env, teacher, net
+        self.ppo_config, self.num_levels = ppo_config, num_levels
+
+    @property
+    def steps_per_update(self) -> int:
+        """Student transitions collected per update (every one counts, rejected or not)."""
+        return self.num_levels * self.ppo_config.num_steps
+
+    def init(self, key: jax.Array) -> CurriculumState:
+        student_key, teacher_key, run_key = jax.random.split(key, 3)
+        view = self.env.view_size
+        obs = Observation(image=jnp.zeros((1, 1, view, view, 3), jnp.uint8),
+                          agent_dir=jnp.zeros((1, 1), jnp.int32))
+        params = self.net.init(student_key, obs, jnp.ones((1, 1), jnp.bool_), self.net.initial_carry(1))
+        student = TrainState.create(apply_fn=self.net.apply, params=params,
+                                    tx=ppo.make_optimizer(self.ppo_config))
+        return CurriculumState(student=student, teacher=self.teacher.init(teacher_key),
+                               key=run_key, update=jnp.zeros((), jnp.int32))
+
+    def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Level]:
+        """One round of Algorithm 1. Returns the new state, scalar metrics, and the levels."""
+        key, propose_key, rollout_key, student_key, teacher_key = jax.random.split(state.key, 5)
+
+        # Generate tasks.
+        levels, proposal = self.teacher.propose(propose_key, state.teacher, self.num_levels)
+
+        # Evaluate tasks: the student's rollouts on them.
+        student = state.student
+        trajectory, end = rollout.collect(
+            rollout_key, self.env, student.apply_fn, student.params,
+            self.net.initial_carry(self.num_levels), levels, self.ppo_config.num_steps)
+        scores = rollout.episode_stats(trajectory)
+
+        # Train the student.
+        batch = ppo.make_batch(trajectory, end, self.ppo_config)
+        student, ppo_metrics = ppo.update(student_key, student, batch, self.ppo_config)
+
+        # Train the teacher.
+        teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
+
+        metrics = {
+            **student_metrics(scores),
+            **{f"ppo/{k}": v for k, v in ppo_metrics.items()},
+            **level_metrics(levels),
+            **{f"teacher/{k}": v for k, v in teacher_metrics.items()},
+        }
+        state = CurriculumState(student=student, teacher=teacher, key=key, update=state.update + 1)
+        return state, metrics, levels
+
+    def run(self, state: CurriculumState, num_updates: int):
+        """``num_updates`` updates in one ``lax.scan``. Returns the state, the metrics stacked
+        per update, and the levels of the last update."""
+
+        def body(state, _):
+            state, metrics, levels = self.update(state)
+            return state, (metrics, levels)
+
+        state, (metrics, levels) = jax.lax.scan(body, state, None, length=num_updates)
+        return state, metrics, jax.tree_util.tree_map(lambda x: x[-1], levels)
+
+
+def student_metrics(scores: rollout.EpisodeStats) -> dict:
+    """Return and solve rate over every episode the student finished in the rollouts."""
+    episodes = scores.num_episodes.sum()
+    safe = jnp.maximum(episodes, 1)
+    return {
+        "train/return": jnp.where(episodes > 0,
+                                  (scores.mean_return * scores.num_episodes).sum() / safe, jnp.nan),
+        "train/solve_rate": jnp.where(episodes > 0,
+                                      (scores.solve_rate * scores.num_episodes).sum() / safe, jnp.nan),
+        "train/episodes": episodes,
+    }
+
+
+def level_metrics(levels: Level) -> dict:
+    """What the proposed levels look like: walls over interior cells, solvable share, and the
+    mean shortest path over the solvable ones."""
+    solution = jax.vmap(solve)(levels)
+    solvable = solution.solvable
+    return {
+        "teacher/wall_fraction": levels.wall_map.mean(),
+        "teacher/solvable_fraction": solvable.mean(),
+        "teacher/shortest_path": jnp.where(
+            solvable.any(),
+            jnp.where(solvable, solution.path_length, 0).sum() / jnp.maximum(solvable.sum(), 1),
+            jnp.nan),
+    }

@@ -1,0 +1,172 @@
+"""Recurrent PPO with GAE, shared by every student and teacher.
+
+Defaults are PAIRED's (ucl-dark/paired): Adam 1e-4 (eps 1e-5), 5 epochs, 1 minibatch, clip 0.2
+with value clipping, value coefficient 0.5, global gradient norm clipped at 0.5, gamma 0.995,
+GAE lambda 0.95, advantages normalised, entropy 0.
+
+Time-limit truncation is bootstrapped the way that code does (``use_proper_time_limits``): the
+advantage at a truncated step is zero, so its value target is its own value estimate, and the
+step before it bootstraps from that estimate instead of treating the cut as a real end.
+
+Each update replays the whole rollout through the recurrent network from the rollout's initial
+LSTM state (zero) with the stored episode resets; minibatches split the environments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import jax
+import jax.numpy as jnp
+import optax
+from flax import struct
+from flax.training.train_state import TrainState
+
+from zone.lstm import LSTMCarry
+from zone.rollout import RolloutEnd, Trajectory
+
+ADVANTAGE_EPS = 1e-8
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO's hyperparameters (PAIRED's values by default)."""
+
+    learning_rate: float = 1e-4
+    adam_eps: float = 1e-5
+    num_steps: int = 256
+    epochs: int = 5
+    minibatches: int = 1
+    clip_eps: float = 0.2
+    clip_value: bool = True
+    value_coef: float = 0.5
+    entropy_coef: float = 0.0
+    max_grad_norm: float = 0.5
+    gamma: float = 0.995
+    gae_lambda: float = 0.95
+    normalize_advantages: bool = True
+
+
+def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    return optax.chain(
+        optax.clip_by_global_norm(config.max_grad_norm),
+        optax.adam(config.learning_rate, eps=config.adam_eps),
+    )
+
+
+def gae(rewards, values, done, truncated, last_value, gamma: float, lam: float):
+    """Generalised advantage estimation over (T, B) arrays.
+
+    Returns (advantages, value targets), both (T, B).
+    """
+    next_values = jnp.concatenate([values[1:], last_value[None]], axis=0)
+
+    def step(next_advantage, inputs):
+        reward, value, next_value, d, cut = inputs
+        not_done = 1.0 - d.astype(jnp.float32)
+        delta = reward + gamma * next_value * not_done - value
+        advantage = delta + gamma * lam * not_done * next_advantage
+        advantage = jnp.where(cut, 0.0, advantage)
+        return advantage, advantage
+
+    _, advantages = jax.lax.scan(
+        step, jnp.zeros_like(last_value), (rewards, values, next_values, done, truncated),
+        reverse=True)
+    return advantages, advantages + values
+
+
+@struct.dataclass
+class Batch:
+    """A trajectory with its advantages and value targets, (T, B) each."""
+
+    trajectory: Trajectory
+    advantages: jax.Array
+    targets: jax.Array
+
+
+def make_batch(trajectory: Trajectory, end: RolloutEnd, config: PPOConfig) -> Batch:
+    advantages, targets = gae(trajectory.rewards, trajectory.values, trajectory.done,
+                              trajectory.truncated, end.value, config.gamma, config.gae_lambda)
+    if config.normalize_advantages:
+        advantages = (advantages - advantages.mean()) / (advantages.std() + ADVANTAGE_EPS)
+    return Batch(trajectory=trajectory, advantages=advantages, targets=targets)
+
+
+def loss_terms(params, apply_fn: Callable, batch: Batch, config: PPOConfig):
+    """The PPO loss pieces per step, (T, B) each: policy, value and entropy terms, and the
+    diagnostics (approximate KL, clipped share)."""
+    traj = batch.trajectory
+    carry = LSTMCarry.zeros(traj.actions.shape[1], _lstm_size(params))
+    logits, values, _ = apply_fn(params, traj.obs, traj.resets, carry)
+    log_softmax = jax.nn.log_softmax(logits)
+    log_probs = jnp.take_along_axis(log_softmax, traj.actions[..., None], -1)[..., 0]
+    entropy = -(jnp.exp(log_softmax) * log_softmax).sum(-1)
+
+    log_ratio = log_probs - traj.log_probs
+    ratio = jnp.exp(log_ratio)
+    adv = batch.advantages
+    clipped_ratio = jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps)
+    policy = -jnp.minimum(ratio * adv, clipped_ratio * adv)
+
+    value_error = (values - batch.targets) ** 2
+    if config.clip_value:
+        clipped_values = traj.values + jnp.clip(values - traj.values, -config.clip_eps, config.clip_eps)
+        value_error = jnp.maximum(value_error, (clipped_values - batch.targets) ** 2)
+    value = 0.5 * value_error
+    return {
+        "policy": policy,
+        "value": value,
+        "entropy": entropy,
+        "approx_kl": (ratio - 1.0) - log_ratio,
+        "clip_frac": (jnp.abs(ratio - 1.0) > config.clip_eps).astype(jnp.float32),
+    }
+
+
+def total_loss(terms: dict, config: PPOConfig) -> jax.Array:
+    """Combines the per-step terms (any shape) into the scalar PPO loss."""
+    return (terms["policy"].mean() + config.value_coef * terms["value"].mean()
+            - config.entropy_coef * terms["entropy"].mean())
+
+
+def loss(params, apply_fn: Callable, batch: Batch, config: PPOConfig):
+    terms = loss_terms(params, apply_fn, batch, config)
+    return total_loss(terms, config), {k: v.mean() for k, v in terms.items()}
+
+
+def _lstm_size(params) -> int:
+    return params["params"]["lstm_hh"].shape[0]
+
+
+def _split_envs(tree, order, minibatches: int):
+    """Reorders the env axis (axis 1) and splits it into minibatches along a new leading axis."""
+    def split(x):
+        x = jnp.take(x, order, axis=1)
+        return x.reshape((x.shape[0], minibatches, -1) + x.shape[2:]).swapaxes(0, 1)
+    return jax.tree_util.tree_map(split, tree)
+
+
+def update(key: jax.Array, train_state: TrainState, batch: Batch, config: PPOConfig):
+    """``epochs`` passes of minibatch gradient steps over the batch.
+
+    Returns the new train state and the metrics averaged over all gradient steps, among them
+    the global gradient norm before clipping (``grad_norm``).
+    """
+    grad_fn = jax.value_and_grad(loss, has_aux=True)
+    num_envs = batch.advantages.shape[1]
+
+    def minibatch_step(state, minibatch):
+        (value, metrics), grads = grad_fn(state.params, state.apply_fn, minibatch, config)
+        metrics = dict(metrics, loss=value, grad_norm=optax.global_norm(grads))
+        return state.apply_gradients(grads=grads), metrics
+
+    def epoch(state, epoch_key):
+        if config.minibatches == 1:
+            minibatches = jax.tree_util.tree_map(lambda x: x[None], batch)
+        else:
+            order = jax.random.permutation(epoch_key, num_envs)
+            minibatches = _split_envs(batch, order, config.minibatches)
+        return jax.lax.scan(minibatch_step, state, minibatches)
+
+    train_state, metrics = jax.lax.scan(epoch, train_state, jax.random.split(key, config.epochs))
+    return train_state, jax.tree_util.tree_map(jnp.mean, metrics)

@@ -1,0 +1,1 @@
+"""Running experiments: configs and presets, run directories, the training driver."""

@@ -1,0 +1,139 @@
+"""Run configuration: typed dataclasses whose defaults are the paper's setting, and presets.
+
+``paper`` is the defaults exactly (ucl-dark/paired's hyperparameters, 15x15 mazes, 32 levels x
+256 steps per update, 250M student steps). ``cpu`` is a smaller setting in which a student
+visibly learns on a 2-core machine within 15 minutes; ``PRESETS`` says what it changes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Literal
+
+import tyro
+
+from zone.nets import StudentConfig
+from zone.ppo import PPOConfig
+from zone.teachers.dr import DRConfig
+
+# The held-out mazes the PAIRED papers report (dcd's results files), plus FourRooms.
+PAPER_EVAL_MAZES = ("FourRooms", "SixteenRooms", "Labyrinth", "Labyrinth2", "Maze", "Maze2")
+
+
+@dataclass(frozen=True)
+class MazeConfig:
+    """The training world: interior size (15x15 with the border) and the episode limit."""
+
+    height: int = 13
+    width: int = 13
+    max_steps: int = 250
+    view_size: int = 5
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """Held-out evaluation: which maze families, episodes per family, how often (in updates)."""
+
+    mazes: Annotated[tuple[str, ...], tyro.conf.arg(aliases=("--eval-mazes",))] = PAPER_EVAL_MAZES
+    episodes: Annotated[int, tyro.conf.arg(aliases=("--eval-episodes",))] = 100
+    every: int = 500
+    greedy: bool = False
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything that defines a training run."""
+
+    algo: Literal["dr"] = "dr"
+    seed: int = 0
+    total_steps: int = 250_000_000
+    """student transitions to collect (every collected one counts)"""
+    num_levels: int = 32
+    """K: levels proposed per update, one parallel environment each"""
+    maze: MazeConfig = field(default_factory=MazeConfig)
+    student: StudentConfig = field(default_factory=StudentConfig)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    dr: DRConfig = field(default_factory=DRConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
+    updates_per_chunk: int = 10
+    """updates compiled into one lax.scan between two returns to Python"""
+    checkpoint_every: int = 100
+    """updates between checkpoints (rounded up to whole chunks)"""
+    images_every: int = 500
+    """updates between saved images of training levels"""
+    tensorboard: bool = True
+
+
+PRESETS: dict[str, dict] = {
+    "paper": {},
+    # A student that learns within minutes on 2 CPU cores: a smaller LSTM (64 instead of 256)
+    # and 3x the learning rate, 9x9 training mazes with 10 random walls and 100-step episodes,
+    # 8 levels x 128 steps per update. Evaluation on the small held-out mazes.
+    "cpu": {
+        "total_steps": 5_000_000,
+        "num_levels": 16,
+        "maze": {"height": 9, "width": 9, "max_steps": 100},
+        "student": {"lstm_size": 64},
+        "ppo": {"learning_rate": 3e-4, "num_steps": 128, "entropy_coef": 0.01},
+        "dr": {"num_walls": 10},
+        "eval": {"mazes": ("TrivialMaze3", "MiniMaze", "MediumMaze", "SixteenRooms", "Labyrinth"),
+                 "episodes": 50, "every": 50},
+        "updates_per_chunk": 10,
+        "checkpoint_every": 50,
+        "images_every": 50,
+    },
+}
+
+
+def replace_nested(config, overrides: dict):
+    """A copy of a (nested) dataclass with the fields in ``overrides`` replaced."""
+    changes = {}
+    for name, value in overrides.items():
+        if not any(f.name == name for f in dataclasses.fields(config)):
+            raise ValueError(f"{type(config).__name__} has no field {name!r}")
+        current = getattr(config, name)
+        changes[name] = (replace_nested(current, value)
+                         if dataclasses.is_dataclass(current) and isinstance(value, dict) else value)
+    return dataclasses.replace(config, **changes)
+
+
+def preset(name: str) -> TrainConfig:
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    return replace_nested(TrainConfig(), PRESETS[name])
+
+
+def to_dict(config) -> dict:
+    return dataclasses.asdict(config)
+
+
+def from_dict(data: dict, source: str = "config") -> TrainConfig:
+    """Rebuilds a TrainConfig from ``to_dict`` output; a bad field stops with its name."""
+    try:
+        return replace_nested(TrainConfig(), _tuples(data))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{source}: {err}") from None
+
+
+def _tuples(data):
+    if isinstance(data, dict):
+        return {k: _tuples(v) for k, v in data.items()}
+    if isinstance(data, list):
+        return tuple(_tuples(v) for v in data)
+    return data
+
+
+def save(config: TrainConfig, path: Path) -> None:
+    from zone.run.files import write_atomic
+    write_atomic(path, json.dumps(to_dict(config), indent=2, sort_keys=True).encode())
+
+
+def load(path: Path) -> TrainConfig:
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"cannot read config {path}: {err}") from None
+    return from_dict(data, str(path))

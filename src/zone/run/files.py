@@ -1,0 +1,157 @@
+"""A run directory's files: atomic writes, the metrics log, checkpoints.
+
+Layout of a run directory::
+
+    config.json        the TrainConfig, as JSON
+    metrics.jsonl      one JSON object per update
+    checkpoint.zckpt   the latest checkpoint (written atomically)
+    tb/                tensorboard event files
+    images/            pictures of training levels, GIFs of the student on held-out mazes
+    eval.json          the latest held-out evaluation (written by ``zone eval`` and at the end)
+
+A checkpoint is a magic line, a JSON header line (format version, update count, the config it
+was written under, the payload's length and SHA-256), then the flax-serialised training state.
+Anything that does not check out is refused with one line saying why.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from pathlib import Path
+
+from flax import serialization
+
+CHECKPOINT_MAGIC = b"ZONE-CHECKPOINT\n"
+CHECKPOINT_VERSION = 1
+CHECKPOINT_NAME = "checkpoint.zckpt"
+METRICS_NAME = "metrics.jsonl"
+CONFIG_NAME = "config.json"
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be used; the message is one line saying why."""
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Writes ``data`` to ``path`` so that readers see the old file or the new one, never half."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def save_checkpoint(path: Path, state, update: int, config: dict) -> None:
+    payload = serialization.to_bytes(state)
+    header = {
+        "version": CHECKPOINT_VERSION,
+        "update": int(update),
+        "config": config,
+        "payload_bytes": len(payload),
+        "payload_sha256": hashlib.sha256(payload).hexdigest(),
+    }
+    write_atomic(path, CHECKPOINT_MAGIC + json.dumps(header, sort_keys=True).encode() + b"\n" + payload)
+
+
+def read_checkpoint_header(path: Path) -> tuple[dict, bytes]:
+    """Returns (header, payload) after checking the magic, header, length and checksum."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as err:
+        raise CheckpointError(f"cannot read checkpoint {path}: {err.strerror}") from None
+    if not data.startswith(CHECKPOINT_MAGIC):
+        raise CheckpointError(f"{path} is not a zone checkpoint (bad magic line)")
+    rest = data[len(CHECKPOINT_MAGIC):]
+    line_end = rest.find(b"\n")
+    try:
+        header = json.loads(rest[:line_end])
+        payload = rest[line_end + 1:]
+        expected_bytes, expected_hash = header["payload_bytes"], header["payload_sha256"]
+    except (ValueError, KeyError, TypeError):
+        raise CheckpointError(f"{path} is corrupt: unreadable header") from None
+    if header.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path} has format version {header.get('version')}, "
+                              f"this zone reads version {CHECKPOINT_VERSION}")
+    if len(payload) != expected_bytes:
+        raise CheckpointError(f"{path} is corrupt: payload is {len(payload)} bytes, "
+                              f"header says {expected_bytes} (truncated write?)")
+    if hashlib.sha256(payload).hexdigest() != expected_hash:
+        raise CheckpointError(f"{path} is corrupt: payload checksum does not match")
+    return header, payload
+
+
+def load_checkpoint(path: Path, target, config: dict, ignore: tuple[str, ...] = ()):
+    """Restores the state saved at ``path`` into the structure of ``target``.
+
+    Refuses a checkpoint written under a config that differs from ``config`` in any field not
+    named in ``ignore``, naming the first differing fields. Returns (state, update).
+    """
+    header, payload = read_checkpoint_header(path)
+    differences = config_differences(header["config"], config, ignore)
+    if differences:
+        raise CheckpointError(f"{path} was written under a different config: "
+                              + "; ".join(differences[:3]))
+    try:
+        state = serialization.from_bytes(target, payload)
+    except Exception as err:  # flax raises several types for a mismatched state
+        first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(f"{path} does not match this run's state: {first_line}") from None
+    return state, header["update"]
+
+
+def config_differences(saved: dict, current: dict, ignore=(), prefix: str = "") -> list[str]:
+    """Human-readable differences between two nested config dicts, ignoring named fields."""
+    out = []
+    for key in sorted(set(saved) | set(current)):
+        name = f"{prefix}{key}"
+        if name in ignore:
+            continue
+        a, b = saved.get(key, "<missing>"), current.get(key, "<missing>")
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += config_differences(a, b, ignore, name + ".")
+        elif _normalise(a) != _normalise(b):
+            out.append(f"{name} is {a!r} there, {b!r} here")
+    return out
+
+
+def _normalise(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+class MetricsLog:
+    """The append-only ``metrics.jsonl``; non-finite numbers are written as null."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def truncate_after(self, update: int) -> None:
+        """Drops lines past ``update`` (left by a run that died after its last checkpoint)."""
+        if not self.path.exists():
+            return
+        kept = [line for line in self.path.read_text().splitlines()
+                if line.strip() and json.loads(line)["update"] <= update]
+        write_atomic(self.path, "".join(line + "\n" for line in kept).encode())
+
+    def append(self, rows: list[dict]) -> None:
+        with open(self.path, "a") as f:
+            for row in rows:
+                f.write(json.dumps({k: _finite(v) for k, v in row.items()}) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def read(self) -> list[dict]:
+        if not self.path.exists():
+            return []
+        return [json.loads(line) for line in self.path.read_text().splitlines() if line.strip()]
+
+
+def _finite(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value

@@ -1,0 +1,1 @@
+"""Teachers: who proposes the tasks (domain randomisation, PAIRED, ...)."""
