@@ -157,7 +157,7 @@ def update(key: jax.Array, train_state: TrainState, batch: Batch, config: PPOCon
 
     def minibatch_step(state, minibatch):
         (value, metrics), grads = grad_fn(state.params, state.apply_fn, minibatch, config)
-        metrics = dict(metrics, loss=value, grad_norm=optax.global_norm(grads))
+        metrics = dict(metrics, loss=value, grad_norm=optax.tree.norm(grads))
         return state.apply_gradients(grads=grads), metrics
 
     def epoch(state, epoch_key):

@@ -69,17 +69,15 @@ class TrainConfig:
 
 PRESETS: dict[str, dict] = {
     "paper": {},
-    # A student that learns within minutes on 2 CPU cores: a smaller LSTM (64 instead of 256)
-    # and 3x the learning rate, 9x9 training mazes with 10 random walls and 100-step episodes,
-    # 8 levels x 128 steps per update. Evaluation on the small held-out mazes.
+    # The paper's world (15x15 mazes, 25 random walls, 250-step episodes) with a student small
+    # enough for 2 CPU cores: LSTM 64 instead of 256, 16 levels per update instead of 32, 3x the
+    # learning rate and a little entropy; 5M steps; evaluation on five held-out mazes.
     "cpu": {
         "total_steps": 5_000_000,
         "num_levels": 16,
-        "maze": {"height": 9, "width": 9, "max_steps": 100},
         "student": {"lstm_size": 64},
-        "ppo": {"learning_rate": 3e-4, "num_steps": 128, "entropy_coef": 0.01},
-        "dr": {"num_walls": 10},
-        "eval": {"mazes": ("TrivialMaze3", "MiniMaze", "MediumMaze", "SixteenRooms", "Labyrinth"),
+        "ppo": {"learning_rate": 3e-4, "entropy_coef": 0.01},
+        "eval": {"mazes": ("SixteenRooms", "Labyrinth", "Maze", "MediumMaze", "FourRooms"),
                  "episodes": 50, "every": 50},
         "updates_per_chunk": 10,
         "checkpoint_every": 50,

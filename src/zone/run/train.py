@@ -57,7 +57,7 @@ class Trainer:
         self.num_updates = math.ceil(config.total_steps / self.curriculum.steps_per_update)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
         self.log = MetricsLog(self.run_dir / METRICS_NAME)
-        self._chunk_fn = jax.jit(self.curriculum.run, static_argnums=1)
+        self._compiled: dict[int, object] = {}
         self.state, self.start_update = self._initial_state(resume)
 
     # -- set-up -------------------------------------------------------------------------------
@@ -95,8 +95,9 @@ class Trainer:
                        update * steps_per_update) as bar:
             while update < self.num_updates:
                 length = min(self.chunk, self.num_updates - update)
+                chunk_fn = self._compile(length)
                 started = time.perf_counter()
-                self.state, metrics, levels = self._chunk_fn(self.state, length)
+                self.state, metrics, levels = chunk_fn(self.state)
                 metrics = jax.device_get(metrics)
                 elapsed = time.perf_counter() - started
                 sps = length * steps_per_update / elapsed
@@ -126,6 +127,13 @@ class Trainer:
         if writer is not None:
             writer.close()
         return last_eval
+
+    def _compile(self, length: int):
+        """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it)."""
+        if length not in self._compiled:
+            self._compiled[length] = jax.jit(self.curriculum.run, static_argnums=1).lower(
+                self.state, length).compile()
+        return self._compiled[length]
 
     def evaluate(self, update: int) -> dict:
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.config.seed),

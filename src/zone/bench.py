@@ -1,0 +1,137 @@
+"""Speed on this machine: ``zone bench`` prints each figure with the machine it was taken on.
+
+- matmul: the fp32 matrix-product rate at 2048^3 (the peak the others are compared against) and
+  at 32 x 405 x 1024 (one LSTM step of 32 environments).
+- env: environment-only steps/s, random actions, ``jit(scan(vmap(step)))``, 32 and 256 envs.
+- lstm: the student's PPO pass through the LSTM recurrence (T=256, B=32, H=256), forward and
+  backward, hand-written backward vs autodiff through ``lax.scan``.
+- dr: domain-randomisation training at the paper configuration (32 levels x 256 steps, LSTM
+  256, 5 PPO epochs): student steps/s, and GFLOP/s from XLA's own FLOP count of the update.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from zone.envs.maze.editor import Editor
+from zone.envs.maze.env import NUM_ACTIONS, Maze
+from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
+from zone.run.config import TrainConfig
+from zone.run.train import build_curriculum
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return (f"{cpu}, {os.cpu_count()} cores, jax {jax.__version__} on "
+            f"{jax.devices()[0].platform}")
+
+
+def _time(fn, *args, repeats: int = 5) -> float:
+    """Best wall time of ``repeats`` calls after one warm-up call."""
+    jax.block_until_ready(fn(*args))
+    best = float("inf")
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(fn(*args))
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
+def matmul_rate(m: int, k: int, n: int) -> float:
+    """fp32 GFLOP/s of an (m, k) @ (k, n) product."""
+    a = jax.random.normal(jax.random.PRNGKey(0), (m, k))
+    b = jax.random.normal(jax.random.PRNGKey(1), (k, n))
+    seconds = _time(jax.jit(jnp.dot), a, b, repeats=10)
+    return 2 * m * k * n / seconds / 1e9
+
+
+def env_steps_per_second(num_envs: int, num_steps: int = 1000) -> float:
+    """Environment-only steps/s on random 15x15 levels with uniformly random actions."""
+    env, editor = Maze(), Editor(13, 13, 25)
+    keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
+    cells = jax.random.randint(jax.random.PRNGKey(1), (num_envs, editor.num_steps), 0, editor.num_cells)
+    levels = jax.vmap(editor.build)(keys, cells)
+    _, states = jax.vmap(env.reset_to_level)(keys, levels)
+
+    @jax.jit
+    def run(states, key):
+        def body(states, k):
+            actions = jax.random.randint(k, (num_envs,), 0, NUM_ACTIONS)
+            _, states, reward, done, _ = jax.vmap(env.step)(jax.random.split(k, num_envs), states, actions)
+            return states, reward.sum() + done.sum()
+        return jax.lax.scan(body, states, jax.random.split(key, num_steps))
+
+    seconds = _time(run, states, jax.random.PRNGKey(2))
+    return num_envs * num_steps / seconds
+
+
+def lstm_pass_us_per_step(recurrence, steps: int = 256, batch: int = 32, hidden: int = 256) -> float:
+    """Microseconds per environment step of forward + backward through the recurrence."""
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    gates = jax.random.normal(keys[0], (steps, batch, 4 * hidden))
+    w_hh = jax.random.normal(keys[1], (hidden, 4 * hidden)) * 0.05
+    resets = jax.random.bernoulli(keys[2], 0.02, (steps, batch))
+
+    @jax.jit
+    def grad(gates, w_hh):
+        def loss(gates, w_hh):
+            hs, _ = recurrence(gates, w_hh, resets, LSTMCarry.zeros(batch, hidden))
+            return jnp.sum(hs)
+        return jax.grad(loss, argnums=(0, 1))(gates, w_hh)
+
+    return _time(grad, gates, w_hh) / (steps * batch) * 1e6
+
+
+def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, float]:
+    """(student steps/s, seconds per update, XLA's GFLOP count per update) for ``config``."""
+    curriculum = build_curriculum(config)
+    state = curriculum.init(jax.random.PRNGKey(0))
+    compiled = jax.jit(curriculum.run, static_argnums=1).lower(state, updates).compile()
+    cost = compiled.cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    flops = float(cost.get("flops", np.nan)) / updates if cost else np.nan
+    state, metrics, _ = compiled(state)  # warm-up: first-touch allocations
+    jax.block_until_ready(metrics)
+    start = time.perf_counter()
+    state, metrics, _ = compiled(state)
+    jax.block_until_ready(metrics)
+    seconds = (time.perf_counter() - start) / updates
+    return curriculum.steps_per_update / seconds, seconds, flops / 1e9
+
+
+def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
+    print(f"machine: {machine()}")
+    results = {}
+    if "matmul" in what or "dr" in what:
+        results["matmul_peak"] = matmul_rate(2048, 2048, 2048)
+        print(f"matmul fp32 2048^3:           {results['matmul_peak']:8.1f} GFLOP/s (peak)")
+        results["matmul_lstm_step"] = matmul_rate(32, 405, 1024)
+        print(f"matmul fp32 32x405x1024:      {results['matmul_lstm_step']:8.1f} GFLOP/s")
+    if "env" in what:
+        for n in (32, 256):
+            results[f"env_{n}"] = env_steps_per_second(n)
+            print(f"env only, {n:3d} envs:           {results[f'env_{n}']:10,.0f} steps/s")
+    if "lstm" in what:
+        results["lstm_custom_us"] = lstm_pass_us_per_step(lstm_recurrence)
+        results["lstm_autodiff_us"] = lstm_pass_us_per_step(lstm_recurrence_autodiff)
+        print(f"LSTM pass T=256 B=32 H=256:   {results['lstm_custom_us']:8.1f} us/step hand-written "
+              f"backward, {results['lstm_autodiff_us']:.1f} us/step autodiff")
+    if "dr" in what:
+        sps, seconds, gflop = training_rate(TrainConfig(), updates)
+        results.update(dr_sps=sps, dr_seconds_per_update=seconds, dr_gflop_per_update=gflop)
+        rate = gflop / seconds
+        print(f"DR training, paper config:    {sps:10,.0f} student steps/s ({seconds:.2f} s/update, "
+              f"{gflop:.0f} GFLOP/update by XLA's count = {rate:.0f} GFLOP/s, "
+              f"{100 * rate / results['matmul_peak']:.0f}% of the matmul peak)")
+    return results

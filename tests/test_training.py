@@ -1,0 +1,169 @@
+"""The training driver: a student learns; same seed, same numbers; a killed run resumes to the
+same metrics; bad checkpoints are refused with one line."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import pytest
+
+from zone.evaluate import run_episodes
+from zone.run.config import TrainConfig, replace_nested
+from zone.run.files import CHECKPOINT_NAME, CheckpointError, MetricsLog
+from zone.run.train import TIMING_FIELDS, Trainer
+from zone.teachers.dr import DomainRandomisation
+
+# A tiny run for the driver checks: 5x5 mazes, 4 levels x 16 steps, LSTM 16, 200 updates.
+TINY = ["--maze.height", "5", "--maze.width", "5", "--maze.max-steps", "30", "--dr.num-walls", "3",
+        "--num-levels", "4", "--ppo.num-steps", "16", "--student.lstm-size", "16",
+        "--total-steps", str(4 * 16 * 200), "--updates-per-chunk", "2", "--checkpoint-every", "2",
+        "--eval-mazes", "TrivialMaze", "TrivialMaze2", "--eval-episodes", "4", "--eval.every", "50",
+        "--images-every", "100", "--no-progress", "--no-gifs"]
+
+
+def zone(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "zone.cli", *args], capture_output=True, text=True,
+                          **kwargs)
+
+
+def without_timing(rows):
+    return [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in rows]
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    run_dir = tmp_path_factory.mktemp("runs") / "reference"
+    result = zone("train", *TINY, "--run-dir", str(run_dir))
+    assert result.returncode == 0, result.stderr
+    return run_dir
+
+
+def test_same_seed_same_metrics(reference_run, tmp_path):
+    again = tmp_path / "again"
+    result = zone("train", *TINY, "--run-dir", str(again))
+    assert result.returncode == 0, result.stderr
+    first = MetricsLog(reference_run / "metrics.jsonl").read()
+    second = MetricsLog(again / "metrics.jsonl").read()
+    assert len(first) == 200
+    assert without_timing(first) == without_timing(second)
+    # A different seed must give different numbers (or the check above proves nothing).
+    other = tmp_path / "other"
+    assert zone("train", *TINY, "--seed", "1", "--run-dir", str(other)).returncode == 0
+    assert without_timing(MetricsLog(other / "metrics.jsonl").read()) != without_timing(first)
+
+
+def test_run_directory_layout(reference_run):
+    rows = MetricsLog(reference_run / "metrics.jsonl").read()
+    for key in ("update", "env_steps", "sps", "train/return", "train/solve_rate"):
+        assert key in rows[0]
+    assert [r["update"] for r in rows] == list(range(1, 201))
+    assert rows[-1]["env_steps"] == 200 * 4 * 16
+    evals = [r for r in rows if "eval/TrivialMaze/solve_rate" in r]
+    assert [r["update"] for r in evals] == [50, 100, 150, 200]
+    assert all(0.0 <= r["eval/TrivialMaze2/solve_rate"] <= 1.0 for r in evals)
+    assert json.loads((reference_run / "config.json").read_text())["num_levels"] == 4
+    assert list((reference_run / "tb").glob("events.out.tfevents.*"))
+    assert sorted(p.name for p in (reference_run / "images").glob("levels_*.png")) == [
+        "levels_0000100.png", "levels_0000200.png"]
+
+
+def test_killed_run_resumes_to_identical_metrics(reference_run, tmp_path):
+    run_dir = tmp_path / "killed"
+    proc = subprocess.Popen([sys.executable, "-m", "zone.cli", "train", *TINY, "--run-dir", str(run_dir)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    checkpoint, log = run_dir / CHECKPOINT_NAME, MetricsLog(run_dir / "metrics.jsonl")
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if checkpoint.exists() and len(log.read()) >= 20:
+            break
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before it could be killed"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    written = len(log.read())
+    assert 20 <= written < 200
+
+    result = zone("train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
+    assert result.returncode == 0, result.stderr
+    resumed = MetricsLog(run_dir / "metrics.jsonl").read()
+    reference = MetricsLog(reference_run / "metrics.jsonl").read()
+    assert without_timing(resumed) == without_timing(reference)
+
+
+def test_corrupt_and_mismatched_checkpoints_are_refused(reference_run, tmp_path):
+    config = json.loads((reference_run / "config.json").read_text())
+    from zone.run.config import from_dict
+    config = from_dict(config)
+    data = (reference_run / CHECKPOINT_NAME).read_bytes()
+
+    def copy_run(name, payload, cfg=config):
+        run_dir = tmp_path / name
+        run_dir.mkdir()
+        for f in ("config.json", "metrics.jsonl"):
+            (run_dir / f).write_bytes((reference_run / f).read_bytes())
+        (run_dir / CHECKPOINT_NAME).write_bytes(payload)
+        return run_dir
+
+    truncated = copy_run("truncated", data[:-100])
+    with pytest.raises(CheckpointError, match="corrupt"):
+        Trainer(config, truncated, resume=True, progress=False)
+
+    flipped = bytearray(data)
+    flipped[-10] ^= 0xFF
+    with pytest.raises(CheckpointError, match="checksum"):
+        Trainer(config, copy_run("flipped", bytes(flipped)), resume=True, progress=False)
+
+    with pytest.raises(CheckpointError, match="not a zone checkpoint"):
+        Trainer(config, copy_run("garbage", b"hello"), resume=True, progress=False)
+
+    bigger = replace_nested(config, {"student": {"lstm_size": 32}})
+    with pytest.raises(CheckpointError, match="student.lstm_size"):
+        Trainer(bigger, copy_run("mismatch", data), resume=True, progress=False)
+
+    # Through the command line: one line on stderr, exit status 2.
+    result = zone("train", "--resume", "--run-dir", str(truncated), "--no-progress")
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and "corrupt" in result.stderr
+
+
+def test_existing_run_is_not_overwritten(reference_run):
+    result = zone("train", *TINY, "--run-dir", str(reference_run))
+    assert result.returncode == 2 and "--resume" in result.stderr
+
+
+def test_student_learns_small_mazes():
+    """On 5x5 mazes with 3 random walls the student reaches >= 0.9 solve rate on fresh levels."""
+    config = replace_nested(TrainConfig(), {
+        "total_steps": 16 * 64 * 300,
+        "num_levels": 16,
+        "maze": {"height": 5, "width": 5, "max_steps": 40},
+        "dr": {"num_walls": 3},
+        "student": {"lstm_size": 32},
+        "ppo": {"num_steps": 64, "learning_rate": 1e-3, "entropy_coef": 0.01},
+        "eval": {"mazes": ("TrivialMaze",), "episodes": 8, "every": 1000},
+        "updates_per_chunk": 50, "checkpoint_every": 1000, "images_every": 1000,
+        "tensorboard": False,
+    })
+    import tempfile
+    with tempfile.TemporaryDirectory() as run_dir:
+        trainer = Trainer(config, Path(run_dir), progress=False)
+        params, apply_fn = trainer.state.student.params, trainer.state.student.apply_fn
+        teacher = DomainRandomisation(5, 5, config.dr)
+        levels, _ = teacher.propose(jax.random.PRNGKey(123), (), 256)
+
+        def solve_rate(params):
+            _, solved = run_episodes(jax.random.PRNGKey(7), params, levels, apply_fn=apply_fn,
+                                     lstm_size=32, max_steps=40, view_size=5, greedy=False)
+            return float(np.mean(np.asarray(solved)))
+
+        before = solve_rate(params)
+        trainer.run()
+        after = solve_rate(trainer.state.student.params)
+    assert before < 0.7
+    assert after >= 0.9, f"solve rate {before:.2f} -> {after:.2f}"
