@@ -6,7 +6,8 @@
 - lstm: the student's PPO pass through the LSTM recurrence (T=256, B=32, H=256), forward and
   backward, hand-written backward vs autodiff through ``lax.scan``.
 - dr: domain-randomisation training at the paper configuration (32 levels x 256 steps, LSTM
-  256, 5 PPO epochs): student steps/s, and GFLOP/s from XLA's own FLOP count of the update.
+  256, 5 PPO epochs): student steps/s, and the GFLOP/s that the update's matrix products
+  amount to (``update_flops``), against the measured matmul peak.
 """
 
 from __future__ import annotations
@@ -68,8 +69,9 @@ def env_steps_per_second(num_envs: int, num_steps: int = 1000) -> float:
     def run(states, key):
         def body(states, k):
             actions = jax.random.randint(k, (num_envs,), 0, NUM_ACTIONS)
-            _, states, reward, done, _ = jax.vmap(env.step)(jax.random.split(k, num_envs), states, actions)
-            return states, reward.sum() + done.sum()
+            obs, states, reward, done, _ = jax.vmap(env.step)(jax.random.split(k, num_envs), states, actions)
+            # Consume the observation too, or XLA drops its computation as dead code.
+            return states, reward.sum() + done.sum() + obs.image.sum() + obs.agent_dir.sum()
         return jax.lax.scan(body, states, jax.random.split(key, num_steps))
 
     seconds = _time(run, states, jax.random.PRNGKey(2))
@@ -93,14 +95,31 @@ def lstm_pass_us_per_step(recurrence, steps: int = 256, batch: int = 32, hidden:
     return _time(grad, gates, w_hh) / (steps * batch) * 1e6
 
 
+def student_flops_per_transition(config: TrainConfig) -> int:
+    """Matrix-product FLOPs of one forward pass of the student on one step (conv, direction
+    embedding, LSTM input and recurrent products, heads); elementwise work is not counted."""
+    s, view = config.student, config.maze.view_size
+    conv_out = (view - 2) ** 2
+    inputs = conv_out * s.conv_filters + s.direction_embedding
+    macs = (conv_out * 9 * 3 * s.conv_filters + 4 * s.direction_embedding
+            + (inputs + s.lstm_size) * 4 * s.lstm_size
+            + 2 * s.lstm_size * s.head_size + s.head_size * (7 + 1))
+    return 2 * macs
+
+
+def update_flops(config: TrainConfig) -> float:
+    """FLOPs of one DR update: the rollout's forward pass, then per epoch a forward and a
+    backward pass (counted as twice the forward)."""
+    per_step = student_flops_per_transition(config)
+    return config.num_levels * config.ppo.num_steps * per_step * (1 + 3 * config.ppo.epochs)
+
+
 def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, float]:
-    """(student steps/s, seconds per update, XLA's GFLOP count per update) for ``config``."""
+    """(student steps/s, seconds per update, GFLOP per update) for ``config``."""
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))
     compiled = jax.jit(curriculum.run, static_argnums=1).lower(state, updates).compile()
-    cost = compiled.cost_analysis()
-    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
-    flops = float(cost.get("flops", np.nan)) / updates if cost else np.nan
+    flops = update_flops(config)
     state, metrics, _ = compiled(state)  # warm-up: first-touch allocations
     jax.block_until_ready(metrics)
     start = time.perf_counter()
@@ -132,6 +151,6 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
         results.update(dr_sps=sps, dr_seconds_per_update=seconds, dr_gflop_per_update=gflop)
         rate = gflop / seconds
         print(f"DR training, paper config:    {sps:10,.0f} student steps/s ({seconds:.2f} s/update, "
-              f"{gflop:.0f} GFLOP/update by XLA's count = {rate:.0f} GFLOP/s, "
+              f"{gflop:.0f} GFLOP/update = {rate:.0f} GFLOP/s, "
               f"{100 * rate / results['matmul_peak']:.0f}% of the matmul peak)")
     return results

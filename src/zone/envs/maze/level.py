@@ -46,9 +46,8 @@ class Level:
     @classmethod
     def from_str(cls, text: str) -> "Level":
         """Parses the text format; raises ValueError naming the row and column of any fault."""
-        rows = text.strip("\n").split("\n") if text.strip() else []
-        rows = [row.strip() for row in rows]
-        if not rows or not any(rows):
+        rows = [row.strip() for row in text.strip().split("\n")]
+        if not rows or not rows[0]:
             raise ValueError("level text is empty")
         width = len(rows[0])
         walls = np.zeros((len(rows), width), dtype=bool)
