@@ -167,3 +167,12 @@ def test_student_learns_small_mazes():
         after = solve_rate(trainer.state.student.params)
     assert before < 0.7
     assert after >= 0.9, f"solve rate {before:.2f} -> {after:.2f}"
+
+
+def test_eval_command_reads_the_checkpoint(reference_run):
+    result = zone("eval", str(reference_run), "--mazes", "TrivialMaze", "SixteenRooms", "--episodes", "6")
+    assert result.returncode == 0, result.stderr
+    saved = json.loads((reference_run / "eval.json").read_text())
+    assert saved["update"] == 200 and saved["episodes"] == 6
+    assert 0.0 <= saved["eval/SixteenRooms/solve_rate"] <= 1.0
+    assert "SixteenRooms" in result.stdout

@@ -99,6 +99,12 @@ class Curriculum:
         """``num_updates`` updates in one ``lax.scan``. Returns the state, the metrics stacked
         per update, and the levels of the last update."""
 
+        if num_updates == 1:
+            # Measured on a 2-core CPU: the paper-sized update runs about 1.5x faster as a
+            # program of its own than as the body of a scan, so a chunk of one skips the scan.
+            state, metrics, levels = self.update(state)
+            return state, jax.tree_util.tree_map(lambda m: m[None], metrics), levels
+
         def body(state, _):
             state, metrics, levels = self.update(state)
             return state, (metrics, levels)

@@ -58,8 +58,9 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     dr: DRConfig = field(default_factory=DRConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
-    updates_per_chunk: int = 10
-    """updates compiled into one lax.scan between two returns to Python"""
+    updates_per_chunk: int = 1
+    """updates compiled into one program between two returns to Python (more than one runs them
+    in a lax.scan, which XLA's CPU backend runs 1.5-2.5x slower than single updates here)"""
     checkpoint_every: int = 100
     """updates between checkpoints (rounded up to whole chunks)"""
     images_every: int = 500
@@ -79,7 +80,6 @@ PRESETS: dict[str, dict] = {
         "ppo": {"learning_rate": 3e-4, "entropy_coef": 0.01},
         "eval": {"mazes": ("SixteenRooms", "Labyrinth", "Maze", "MediumMaze", "FourRooms"),
                  "episodes": 50, "every": 50},
-        "updates_per_chunk": 10,
         "checkpoint_every": 50,
         "images_every": 50,
     },
