@@ -1,0 +1,85 @@
+"""ZONE's two techniques as small pure functions that work with any teacher.
+
+REJECT: a difficulty criterion maps per-task student results to an accept mask; ``reject``
+keeps the accepted tasks and refills the rejected slots by sampling accepted tasks with
+replacement, so shapes stay fixed (K tasks) and it jits. No extra rollouts are run.
+
+GRAD: the norm of the gradient of the student's loss on each task's trajectory alone, for all K
+tasks at once with ``vmap``; the teacher's reward combines it with its original reward.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Literal
+
+import jax
+import jax.numpy as jnp
+import optax
+
+# -- REJECT -------------------------------------------------------------------------------------
+
+
+def positive_regret(regret: jax.Array) -> jax.Array:
+    """PAIRED's criterion: the task is in the zone when the protagonist does worse than the
+    antagonist (regret > 0). (K,) -> (K,) bool."""
+    return regret > 0
+
+
+def return_in_range(returns: jax.Array, r_min: float, r_max: float) -> jax.Array:
+    """The task is in the zone when the student's return lies in [r_min, r_max] (Goal GAN's
+    [0.1, 0.9] on success rates; any teacher). (K,) -> (K,) bool."""
+    return (returns >= r_min) & (returns <= r_max)
+
+
+def refill_indices(key: jax.Array, accept: jax.Array) -> jax.Array:
+    """(K,) indices: accepted slots keep their own task, rejected slots get an accepted task
+    drawn uniformly with replacement. With nothing accepted, every slot keeps its own."""
+    k = accept.shape[0]
+    draws = jax.random.categorical(key, jnp.where(accept, 0.0, -jnp.inf), shape=(k,))
+    own = jnp.arange(k)
+    return jnp.where(accept | ~accept.any(), own, draws)
+
+
+def reject(key: jax.Array, tasks, accept: jax.Array, axis: int = 0):
+    """REJECT: the batch of K tasks (any pytree with the task axis at ``axis``) with rejected
+    tasks replaced by accepted ones. Returns (tasks, indices)."""
+    indices = refill_indices(key, accept)
+    return jax.tree_util.tree_map(lambda x: jnp.take(x, indices, axis=axis), tasks), indices
+
+
+def rejection_rate(accept: jax.Array) -> jax.Array:
+    """The share of the K tasks rejected."""
+    return 1.0 - accept.mean()
+
+
+# -- GRAD ---------------------------------------------------------------------------------------
+
+
+def per_task_grad_norms(loss_fn: Callable, params, tasks, axis: int = 1) -> jax.Array:
+    """g_k = || d loss(params, task k alone) / d params || for every task, by ``vmap``.
+
+    ``loss_fn(params, tasks)`` takes a batch with the task axis at ``axis``; each task is passed
+    as a batch of one. The norm covers every parameter (actor and critic), before clipping.
+    Returns (K,).
+    """
+    def one(task):
+        single = jax.tree_util.tree_map(lambda x: jnp.expand_dims(x, axis), task)
+        return optax.tree.norm(jax.grad(loss_fn)(params, single))
+
+    return jax.vmap(one, in_axes=(axis,))(tasks)
+
+
+GradMode = Literal["add", "multiply", "grad_only"]
+
+
+def teacher_reward(original: jax.Array, grad_norms: jax.Array, mode: GradMode = "add",
+                   weight: float = 1.0) -> jax.Array:
+    """GRAD's teacher reward: ``original + weight * g`` (sparse rewards), ``original * g``
+    (dense rewards, where the original is often negative), or ``g`` alone (the ablation)."""
+    if mode == "add":
+        return original + weight * grad_norms
+    if mode == "multiply":
+        return original * grad_norms
+    if mode == "grad_only":
+        return grad_norms
+    raise ValueError(f"unknown GRAD mode {mode!r}; expected add, multiply or grad_only")

@@ -1,0 +1,81 @@
+"""ZONE's pure pieces: REJECT's refill, the criteria, per-task gradient norms, GRAD's rewards."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+
+from zone import ppo, rollout, zpd
+from zone.envs.maze.env import Maze
+from zone.nets import StudentConfig, make_student
+from zone.run.config import TrainConfig, replace_nested
+from zone.run.train import build_curriculum
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_refill_keeps_accepted_and_only_uses_accepted(seed):
+    key = jax.random.PRNGKey(seed)
+    accept = jax.random.bernoulli(key, 0.4, (16,)).at[seed % 16].set(True)
+    indices = np.asarray(zpd.refill_indices(jax.random.fold_in(key, 1), accept))
+    accepted = set(np.flatnonzero(np.asarray(accept)))
+    assert indices.shape == (16,)
+    assert set(indices) <= accepted                      # only accepted tasks appear
+    assert accepted <= set(indices)                      # every accepted task appears
+    for slot in accepted:                                # and keeps its own slot
+        assert indices[slot] == slot
+
+
+def test_refill_when_nothing_or_everything_is_accepted():
+    key = jax.random.PRNGKey(0)
+    np.testing.assert_array_equal(zpd.refill_indices(key, jnp.zeros(8, bool)), np.arange(8))
+    np.testing.assert_array_equal(zpd.refill_indices(key, jnp.ones(8, bool)), np.arange(8))
+
+
+def test_reject_moves_whole_tasks_along_any_axis():
+    tasks = {"a": jnp.arange(5.0), "b": jnp.arange(15.0).reshape(3, 5)}
+    accept = jnp.array([False, True, False, False, True])
+    out, idx = zpd.reject(jax.random.PRNGKey(3), {"a": tasks["a"]}, accept)
+    out_b, idx_b = zpd.reject(jax.random.PRNGKey(3), {"b": tasks["b"]}, accept, axis=1)
+    np.testing.assert_array_equal(idx, idx_b)
+    np.testing.assert_array_equal(out["a"], np.asarray(tasks["a"])[np.asarray(idx)])
+    np.testing.assert_array_equal(out_b["b"], np.asarray(tasks["b"])[:, np.asarray(idx)])
+    assert float(zpd.rejection_rate(accept)) == pytest.approx(0.6)
+
+
+def test_criteria():
+    np.testing.assert_array_equal(zpd.positive_regret(jnp.array([0.0, 0.2, -0.1])), [False, True, False])
+    np.testing.assert_array_equal(zpd.return_in_range(jnp.array([0.05, 0.1, 0.5, 0.9, 0.95]), 0.1, 0.9),
+                                  [False, True, True, True, False])
+
+
+def test_teacher_reward_combinations():
+    regret, g = jnp.array([0.0, 0.5]), jnp.array([2.0, 3.0])
+    np.testing.assert_allclose(zpd.teacher_reward(regret, g, "add"), [2.0, 3.5])
+    np.testing.assert_allclose(zpd.teacher_reward(regret, g, "add", weight=0.5), [1.0, 2.0])
+    np.testing.assert_allclose(zpd.teacher_reward(regret, g, "multiply"), [0.0, 1.5])
+    np.testing.assert_allclose(zpd.teacher_reward(regret, g, "grad_only"), [2.0, 3.0])
+    with pytest.raises(ValueError, match="unknown GRAD mode"):
+        zpd.teacher_reward(regret, g, "sum")
+
+
+def test_per_task_grad_norms_equal_separate_gradients():
+    config = replace_nested(TrainConfig(), {"num_levels": 4, "maze": {"height": 5, "width": 5, "max_steps": 12},
+                                            "dr": {"num_walls": 3}, "student": {"lstm_size": 16},
+                                            "ppo": {"num_steps": 24}})
+    curriculum = build_curriculum(config)
+    state = curriculum.init(jax.random.PRNGKey(0))
+    levels, _ = curriculum.teacher.propose(jax.random.PRNGKey(1), (), 4)
+    apply_fn, params = state.student.apply_fn, state.student.params
+    trajectory, end = rollout.collect(jax.random.PRNGKey(2), curriculum.env, apply_fn, params,
+                                      curriculum.net.initial_carry(4), levels, 24)
+    batch = ppo.make_batch(trajectory, end, config.ppo)
+    loss_fn = lambda p, b: ppo.loss(p, apply_fn, b, config.ppo)[0]
+
+    norms = jax.jit(lambda p, b: zpd.per_task_grad_norms(loss_fn, p, b))(params, batch)
+    separate = []
+    for k in range(4):
+        single = jax.tree_util.tree_map(lambda x: x[:, k:k + 1], batch)
+        separate.append(float(optax.tree.norm(jax.grad(loss_fn)(params, single))))
+    np.testing.assert_allclose(norms, separate, rtol=1e-4)
+    assert np.all(np.asarray(norms) > 0) and len(set(np.round(separate, 6))) == 4
