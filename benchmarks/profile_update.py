@@ -45,13 +45,17 @@ def main():
             jax.jit(jax.grad(lambda g, w: recurrence(g, w).sum(), argnums=(0, 1))), gates, w_hh),
         "  LSTM input projection (8192x149x1024)": _time(jax.jit(jnp.dot), inputs, w_in),
     }
-    update = jax.jit(curriculum.run, static_argnums=1).lower(state, 2).compile()
-    whole = _time(update, state, repeats=2) / 2
+    single = jax.jit(curriculum.run, static_argnums=1).lower(state, 1).compile()
+    whole = _time(single, state, repeats=3)
+    scanned = jax.jit(curriculum.run, static_argnums=1).lower(state, 2).compile()
+    in_scan = _time(scanned, state, repeats=2) / 2
 
     print(f"machine: {machine()}")
     for name, seconds in parts.items():
         print(f"{name:44s} {seconds * 1e3:8.1f} ms")
     print(f"{'whole update (measured)':44s} {whole * 1e3:8.1f} ms  = {k * t / whole:,.0f} steps/s")
+    print(f"{'  the same update inside a lax.scan of two':44s} {in_scan * 1e3:8.1f} ms  = "
+          f"{k * t / in_scan:,.0f} steps/s")
 
     sequential_rate = matmul_rate(k, h, 4 * h) * 1e9
     batched_rate = matmul_rate(t * k, 405, 4 * h) * 1e9

@@ -18,7 +18,6 @@ import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from zone.envs.maze.editor import Editor
 from zone.envs.maze.env import NUM_ACTIONS, Maze
@@ -115,18 +114,21 @@ def update_flops(config: TrainConfig) -> float:
 
 
 def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, float]:
-    """(student steps/s, seconds per update, GFLOP per update) for ``config``."""
+    """(student steps/s, seconds per update, GFLOP per update) for ``config``, run as the
+    trainer runs it: compiled chunks of ``config.updates_per_chunk`` updates, back to back."""
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))
-    compiled = jax.jit(curriculum.run, static_argnums=1).lower(state, updates).compile()
-    flops = update_flops(config)
+    chunk = config.updates_per_chunk
+    compiled = jax.jit(curriculum.run, static_argnums=1).lower(state, chunk).compile()
     state, metrics, _ = compiled(state)  # warm-up: first-touch allocations
     jax.block_until_ready(metrics)
+    chunks = max(1, updates // chunk)
     start = time.perf_counter()
-    state, metrics, _ = compiled(state)
+    for _ in range(chunks):
+        state, metrics, _ = compiled(state)
     jax.block_until_ready(metrics)
-    seconds = (time.perf_counter() - start) / updates
-    return curriculum.steps_per_update / seconds, seconds, flops / 1e9
+    seconds = (time.perf_counter() - start) / (chunks * chunk)
+    return curriculum.steps_per_update / seconds, seconds, update_flops(config) / 1e9
 
 
 def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
