@@ -79,3 +79,42 @@ def test_per_task_grad_norms_equal_separate_gradients():
         separate.append(float(optax.tree.norm(jax.grad(loss_fn)(params, single))))
     np.testing.assert_allclose(norms, separate, rtol=1e-4)
     assert np.all(np.asarray(norms) > 0) and len(set(np.round(separate, 6))) == 4
+
+
+def _small_curriculum(**kwargs):
+    from zone.curriculum import Curriculum
+    config = replace_nested(TrainConfig(), {"maze": {"height": 5, "width": 5, "max_steps": 12},
+                                            "dr": {"num_walls": 3}, "student": {"lstm_size": 16},
+                                            "ppo": {"num_steps": 16}})
+    base = build_curriculum(config)
+    return Curriculum(base.env, base.teacher, base.net, config.ppo, 4, **kwargs)
+
+
+@pytest.mark.parametrize("train_anyway", [False, True])
+def test_all_rejected_skips_the_student_update_unless_asked(train_anyway):
+    curriculum = _small_curriculum(criterion=lambda scores: jnp.zeros_like(scores.mean_return, bool),
+                                   train_when_all_rejected=train_anyway)
+    state = curriculum.init(jax.random.PRNGKey(0))
+    new, metrics, _ = jax.jit(curriculum.update)(state)
+    before, after = jax.tree_util.tree_leaves(state.student.params), jax.tree_util.tree_leaves(new.student.params)
+    unchanged = all(np.array_equal(a, b) for a, b in zip(before, after))
+    assert float(metrics["zone/rejection_rate"]) == 1.0
+    assert float(metrics["zone/student_trained"]) == float(train_anyway)
+    assert unchanged != train_anyway
+
+
+def test_dr_reject_run_logs_diagnostics_in_range(tmp_path):
+    from zone.run.train import Trainer
+    config = replace_nested(TrainConfig(), {
+        "zone": "reject", "total_steps": 4 * 16 * 6, "num_levels": 4,
+        "maze": {"height": 5, "width": 5, "max_steps": 12}, "dr": {"num_walls": 3},
+        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16},
+        "eval": {"mazes": ("TrivialMaze",), "episodes": 2, "every": 6}, "tensorboard": False})
+    Trainer(config, tmp_path / "run", progress=False).run()
+    rows = [__import__("json").loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert len(rows) == 6
+    for row in rows:
+        assert 0.0 <= row["zone/rejection_rate"] <= 1.0
+        assert row["zone/student_trained"] in (0.0, 1.0)
+        assert 0.0 <= row["teacher/wall_fraction"] <= 1.0
+    assert '"zone": "reject"' in (tmp_path / "run" / "config.json").read_text()

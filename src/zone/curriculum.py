@@ -1,6 +1,10 @@
 """One training update is the paper's Algorithm 1; a chunk of updates is one ``lax.scan``.
 
-    propose K tasks -> the student acts on them -> score each task -> train student -> train teacher
+    propose K tasks -> the student acts on them -> score each task -> REJECT -> train student
+    -> train teacher
+
+REJECT is optional (a criterion on the per-task scores); the rollouts are the same with or
+without it, and every collected step counts, rejected ones included.
 
 The whole update, and a chunk of several, compiles to one program; Python only runs between
 chunks (logging, evaluation, checkpoints).
@@ -8,14 +12,14 @@ chunks (logging, evaluation, checkpoints).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 from flax.training.train_state import TrainState
 
-from zone import ppo, rollout
+from zone import ppo, rollout, zpd
 from zone.envs.maze.env import Maze, Observation
 from zone.envs.maze.level import Level
 from zone.envs.maze.solver import solve
@@ -42,12 +46,19 @@ class Curriculum:
         net: the student network.
         ppo_config: the student's PPO settings (``num_steps`` per rollout).
         num_levels: K, the tasks per update (one parallel environment each).
+        criterion: REJECT's difficulty criterion, per-task scores -> (K,) accept mask; None
+            trains on every task.
+        train_when_all_rejected: with a criterion, train on the whole batch when it rejects
+            every task (otherwise that update's student step is skipped).
     """
 
     def __init__(self, env: Maze, teacher: Teacher, net: StudentNet, ppo_config: ppo.PPOConfig,
-                 num_levels: int):
+                 num_levels: int,
+                 criterion: Optional[Callable[[rollout.EpisodeStats], jax.Array]] = None,
+                 train_when_all_rejected: bool = False):
         self.env, self.teacher, self.net = env, teacher, net
         self.ppo_config, self.num_levels = ppo_config, num_levels
+        self.criterion, self.train_when_all_rejected = criterion, train_when_all_rejected
 
     @property
     def steps_per_update(self) -> int:
@@ -67,7 +78,7 @@ class Curriculum:
 
     def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Level]:
         """One round of Algorithm 1. Returns the new state, scalar metrics, and the levels."""
-        key, propose_key, rollout_key, student_key, teacher_key = jax.random.split(state.key, 5)
+        key, propose_key, rollout_key, reject_key, student_key, teacher_key = jax.random.split(state.key, 6)
 
         # Generate tasks.
         levels, proposal = self.teacher.propose(propose_key, state.teacher, self.num_levels)
@@ -79,9 +90,21 @@ class Curriculum:
             self.net.initial_carry(self.num_levels), levels, self.ppo_config.num_steps)
         scores = rollout.episode_stats(trajectory)
 
+        # REJECT: drop the tasks outside the zone and refill the batch with the accepted ones.
+        zone_metrics, train = {}, jnp.bool_(True)
+        if self.criterion is not None:
+            accept = self.criterion(scores)
+            indices = zpd.refill_indices(reject_key, accept)
+            trajectory = zpd.select(trajectory, indices, axis=1)
+            end = zpd.select(end, indices, axis=0)
+            train = accept.any() | self.train_when_all_rejected
+            zone_metrics = {"zone/rejection_rate": zpd.rejection_rate(accept),
+                            "zone/student_trained": train.astype(jnp.float32)}
+
         # Train the student.
         batch = ppo.make_batch(trajectory, end, self.ppo_config)
-        student, ppo_metrics = ppo.update(student_key, student, batch, self.ppo_config)
+        trained, ppo_metrics = ppo.update(student_key, student, batch, self.ppo_config)
+        student = jax.tree_util.tree_map(lambda new, old: jnp.where(train, new, old), trained, student)
 
         # Train the teacher.
         teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
@@ -89,6 +112,7 @@ class Curriculum:
         metrics = {
             **student_metrics(scores),
             **{f"ppo/{k}": v for k, v in ppo_metrics.items()},
+            **zone_metrics,
             **level_metrics(levels),
             **{f"teacher/{k}": v for k, v in teacher_metrics.items()},
         }

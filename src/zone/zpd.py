@@ -10,6 +10,7 @@ tasks at once with ``vmap``; the teacher's reward combines it with its original 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Callable, Literal
 
 import jax
@@ -17,6 +18,18 @@ import jax.numpy as jnp
 import optax
 
 # -- REJECT -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class RejectConfig:
+    """REJECT's settings for teachers judged by return (DR, and any teacher without a
+    criterion of its own): accept a task when the student's mean return on it lies in
+    [return_min, return_max]. With every task rejected the student update is skipped, unless
+    ``train_when_all_rejected``."""
+
+    return_min: float = 0.1
+    return_max: float = 0.9
+    train_when_all_rejected: bool = False
 
 
 def positive_regret(regret: jax.Array) -> jax.Array:
@@ -40,11 +53,16 @@ def refill_indices(key: jax.Array, accept: jax.Array) -> jax.Array:
     return jnp.where(accept | ~accept.any(), own, draws)
 
 
+def select(tasks, indices: jax.Array, axis: int = 0):
+    """The tasks at ``indices`` along ``axis`` of every leaf."""
+    return jax.tree_util.tree_map(lambda x: jnp.take(x, indices, axis=axis), tasks)
+
+
 def reject(key: jax.Array, tasks, accept: jax.Array, axis: int = 0):
     """REJECT: the batch of K tasks (any pytree with the task axis at ``axis``) with rejected
     tasks replaced by accepted ones. Returns (tasks, indices)."""
     indices = refill_indices(key, accept)
-    return jax.tree_util.tree_map(lambda x: jnp.take(x, indices, axis=axis), tasks), indices
+    return select(tasks, indices, axis), indices
 
 
 def rejection_rate(accept: jax.Array) -> jax.Array:

@@ -18,6 +18,7 @@ import tyro
 from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
 from zone.teachers.dr import DRConfig
+from zone.zpd import RejectConfig
 
 # The held-out mazes the PAIRED papers report (dcd's results files), plus FourRooms.
 PAPER_EVAL_MAZES = ("FourRooms", "SixteenRooms", "Labyrinth", "Labyrinth2", "Maze", "Maze2")
@@ -48,6 +49,8 @@ class TrainConfig:
     """Everything that defines a training run."""
 
     algo: Literal["dr"] = "dr"
+    zone: Literal["none", "reject"] = "none"
+    """ZONE technique: reject drops tasks outside [reject.return_min, reject.return_max]"""
     seed: int = 0
     total_steps: int = 250_000_000
     """student transitions to collect (every collected one counts)"""
@@ -57,6 +60,7 @@ class TrainConfig:
     student: StudentConfig = field(default_factory=StudentConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     dr: DRConfig = field(default_factory=DRConfig)
+    reject: RejectConfig = field(default_factory=RejectConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     updates_per_chunk: int = 1
     """updates compiled into one program between two returns to Python (more than one runs them

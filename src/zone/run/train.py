@@ -26,6 +26,7 @@ from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, CheckpointError,
                             MetricsLog, load_checkpoint, save_checkpoint)
 from zone.teachers.dr import DomainRandomisation
+from zone import zpd
 
 # Config fields a resumed run may change without changing what it computes up to that point.
 RESUMABLE_CHANGES = ("total_steps", "tensorboard")
@@ -40,7 +41,12 @@ def build_curriculum(config: TrainConfig) -> Curriculum:
         teacher = DomainRandomisation(maze.height, maze.width, config.dr)
     else:
         raise ValueError(f"unknown algo {config.algo!r}")
-    return Curriculum(env, teacher, make_student(config.student), config.ppo, config.num_levels)
+    criterion = None
+    if config.zone == "reject":
+        low, high = config.reject.return_min, config.reject.return_max
+        criterion = lambda scores: zpd.return_in_range(scores.mean_return, low, high)
+    return Curriculum(env, teacher, make_student(config.student), config.ppo, config.num_levels,
+                      criterion, config.reject.train_when_all_rejected)
 
 
 def _every_chunks(updates: int, chunk: int) -> int:
