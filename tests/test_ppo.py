@@ -1,9 +1,7 @@
 """GAE against hand-worked numbers, and the PPO loss pieces against their definitions."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 
 from zone.ppo import gae
 

@@ -7,8 +7,6 @@ import optax
 import pytest
 
 from zone import ppo, rollout, zpd
-from zone.envs.maze.env import Maze
-from zone.nets import StudentConfig, make_student
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
 
