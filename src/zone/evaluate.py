@@ -71,23 +71,26 @@ def evaluate(key, params, apply_fn: Callable, lstm_size: int, view_size: int,
     return results
 
 
+@functools.partial(jax.jit, static_argnames=("apply_fn", "max_steps", "view_size", "greedy"))
+def _episode_step(key, params, obs, state, lstm, first, *, apply_fn: Callable, max_steps: int,
+                  view_size: int, greedy: bool):
+    env = Maze(max_steps=max_steps, view_size=view_size)
+    logits, _, lstm = apply_fn(params, add_time_axis(add_time_axis(obs)), first[None, None], lstm)
+    action = _act(key, logits[0, 0], greedy)
+    obs, state, _, done, info = env.step(key, state, action)
+    return obs, state, lstm, done, info["solved"]
+
+
 def episode_states(key, params, apply_fn: Callable, lstm_size: int, level: Level,
                    max_steps: int, view_size: int, greedy: bool = False) -> list:
     """The world states of one episode on ``level``, start to end, for pictures and GIFs."""
-    env = Maze(max_steps=max_steps, view_size=view_size)
-    obs, state = env.reset_to_level(key, level)
-
-    @jax.jit
-    def step(key, obs, state, lstm, first):
-        logits, _, lstm = apply_fn(params, add_time_axis(add_time_axis(obs)), first[None, None], lstm)
-        action = _act(key, logits[0, 0], greedy)
-        obs, state, _, done, info = env.step(key, state, action)
-        return obs, state, lstm, done, info["solved"]
-
+    obs, state = Maze(max_steps=max_steps, view_size=view_size).reset_to_level(key, level)
     states, lstm, first = [state], LSTMCarry.zeros(1, lstm_size), jnp.ones((), jnp.bool_)
     for _ in range(max_steps):
         key, step_key = jax.random.split(key)
-        obs, next_state, lstm, done, solved = step(step_key, obs, state, lstm, first)
+        obs, next_state, lstm, done, solved = _episode_step(
+            step_key, params, obs, state, lstm, first, apply_fn=apply_fn, max_steps=max_steps,
+            view_size=view_size, greedy=greedy)
         first = jnp.zeros((), jnp.bool_)
         if bool(done):
             if bool(solved):  # auto-replay moved the agent back: show it on the goal
