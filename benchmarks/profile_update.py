@@ -20,7 +20,7 @@ def main():
     config = TrainConfig()
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))
-    student, net = state.student, curriculum.net
+    student, net = state.protagonist, curriculum.net
     k, t, h = config.num_levels, config.ppo.num_steps, config.student.lstm_size
     levels, _ = curriculum.teacher.propose(jax.random.PRNGKey(1), (), k)
 

@@ -60,7 +60,7 @@ def test_same_seed_same_metrics(reference_run, tmp_path):
 
 def test_run_directory_layout(reference_run):
     rows = MetricsLog(reference_run / "metrics.jsonl").read()
-    for key in ("update", "env_steps", "sps", "train/return", "train/solve_rate"):
+    for key in ("update", "env_steps", "sps", "student/return", "student/solve_rate"):
         assert key in rows[0]
     assert [r["update"] for r in rows] == list(range(1, 201))
     assert rows[-1]["env_steps"] == 200 * 4 * 16
@@ -153,7 +153,7 @@ def test_student_learns_small_mazes():
     import tempfile
     with tempfile.TemporaryDirectory() as run_dir:
         trainer = Trainer(config, Path(run_dir), progress=False)
-        params, apply_fn = trainer.state.student.params, trainer.state.student.apply_fn
+        params, apply_fn = trainer.state.protagonist.params, trainer.state.protagonist.apply_fn
         teacher = DomainRandomisation(5, 5, config.dr)
         levels, _ = teacher.propose(jax.random.PRNGKey(123), (), 256)
 
@@ -164,7 +164,7 @@ def test_student_learns_small_mazes():
 
         before = solve_rate(params)
         trainer.run()
-        after = solve_rate(trainer.state.student.params)
+        after = solve_rate(trainer.state.protagonist.params)
     assert before < 0.7
     assert after >= 0.9, f"solve rate {before:.2f} -> {after:.2f}"
 

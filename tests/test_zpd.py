@@ -57,44 +57,46 @@ def test_teacher_reward_combinations():
         zpd.teacher_reward(regret, g, "sum")
 
 
-def test_per_task_grad_norms_equal_separate_gradients():
+def test_grad_scores_equal_separate_gradients():
     config = replace_nested(TrainConfig(), {"num_levels": 4, "maze": {"height": 5, "width": 5, "max_steps": 12},
                                             "dr": {"num_walls": 3}, "student": {"lstm_size": 16},
                                             "ppo": {"num_steps": 24}})
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))
     levels, _ = curriculum.teacher.propose(jax.random.PRNGKey(1), (), 4)
-    apply_fn, params = state.student.apply_fn, state.student.params
-    trajectory, end = rollout.collect(jax.random.PRNGKey(2), curriculum.env, apply_fn, params,
+    apply_fn, params = state.protagonist.apply_fn, state.protagonist.params
+    trajectory, end = rollout.collect_on_levels(jax.random.PRNGKey(2), curriculum.env, apply_fn, params,
                                       curriculum.net.initial_carry(4), levels, 24)
     batch = ppo.make_batch(trajectory, end, config.ppo)
     loss_fn = lambda p, b: ppo.loss(p, apply_fn, b, config.ppo)[0]
 
-    norms = jax.jit(lambda p, b: zpd.per_task_grad_norms(loss_fn, p, b))(params, batch)
+    norms, batch_norm = jax.jit(lambda p, b: zpd.grad_scores(loss_fn, p, b))(params, batch)
     separate = []
     for k in range(4):
         single = jax.tree_util.tree_map(lambda x: x[:, k:k + 1], batch)
         separate.append(float(optax.tree.norm(jax.grad(loss_fn)(params, single))))
     np.testing.assert_allclose(norms, separate, rtol=1e-4)
+    whole = float(optax.tree.norm(jax.grad(loss_fn)(params, batch)))
+    np.testing.assert_allclose(batch_norm, whole, rtol=1e-4)
     assert np.all(np.asarray(norms) > 0) and len(set(np.round(separate, 6))) == 4
 
 
 def _small_curriculum(**kwargs):
-    from zone.curriculum import Curriculum
+    from zone.curriculum import Curriculum, ZoneSettings
     config = replace_nested(TrainConfig(), {"maze": {"height": 5, "width": 5, "max_steps": 12},
                                             "dr": {"num_walls": 3}, "student": {"lstm_size": 16},
                                             "ppo": {"num_steps": 16}})
     base = build_curriculum(config)
-    return Curriculum(base.env, base.teacher, base.net, config.ppo, 4, **kwargs)
+    return Curriculum(base.env, base.teacher, base.net, config.ppo, 4, zone=ZoneSettings(**kwargs))
 
 
 @pytest.mark.parametrize("train_anyway", [False, True])
 def test_all_rejected_skips_the_student_update_unless_asked(train_anyway):
-    curriculum = _small_curriculum(criterion=lambda scores: jnp.zeros_like(scores.mean_return, bool),
+    curriculum = _small_curriculum(criterion=lambda scores: jnp.zeros_like(scores.protagonist.mean_return, bool),
                                    train_when_all_rejected=train_anyway)
     state = curriculum.init(jax.random.PRNGKey(0))
     new, metrics, _ = jax.jit(curriculum.update)(state)
-    before, after = jax.tree_util.tree_leaves(state.student.params), jax.tree_util.tree_leaves(new.student.params)
+    before, after = jax.tree_util.tree_leaves(state.protagonist.params), jax.tree_util.tree_leaves(new.protagonist.params)
     unchanged = all(np.array_equal(a, b) for a, b in zip(before, after))
     assert float(metrics["zone/rejection_rate"]) == 1.0
     assert float(metrics["zone/student_trained"]) == float(train_anyway)

@@ -117,7 +117,7 @@ def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, floa
     """(student steps/s, seconds per update, GFLOP per update) for ``config``, run as the
     trainer runs it: compiled chunks of ``config.updates_per_chunk`` updates, back to back."""
     curriculum = build_curriculum(config)
-    state = curriculum.init(jax.random.PRNGKey(0))
+    state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
     chunk = config.updates_per_chunk
     compiled = jax.jit(curriculum.run, static_argnums=1).lower(state, chunk).compile()
     state, metrics, _ = compiled(state)  # warm-up: first-touch allocations

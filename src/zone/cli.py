@@ -127,7 +127,7 @@ def _eval(argv: list[str]) -> int:
     mazes = args.mazes or config.eval.mazes
     episodes = args.episodes or config.eval.episodes
     greedy = config.eval.greedy if args.greedy is None else args.greedy
-    results = evaluate(jax.random.PRNGKey(args.seed), state.student.params, state.student.apply_fn,
+    results = evaluate(jax.random.PRNGKey(args.seed), state.protagonist.params, state.protagonist.apply_fn,
                        config.student.lstm_size, config.maze.view_size, tuple(mazes), episodes, greedy)
     write_atomic(args.run_dir / "eval.json", json.dumps(
         {"update": update, "episodes": episodes, "greedy": greedy, **results}, indent=2).encode())

@@ -1,17 +1,27 @@
 """One training update is the paper's Algorithm 1; a chunk of updates is one ``lax.scan``.
 
-    propose K tasks -> the student acts on them -> score each task -> REJECT -> train student
-    -> train teacher
+    propose K tasks -> the students act on them -> score each task -> REJECT -> train students
+    -> train teacher (its reward: the teacher's own, or with GRAD combined with gradient norms)
 
-REJECT is optional (a criterion on the per-task scores); the rollouts are the same with or
-without it, and every collected step counts, rejected ones included.
+There are one or two students. DR trains one. PAIRED adds an antagonist: regret per task is
+the antagonist's best return minus the protagonist's mean return. The students' parameters
+are stacked on a leading axis (protagonist first) and every student step is one ``vmap`` over
+it, so the pair runs as one program with the same code as a single student.
 
-The whole update, and a chunk of several, compiles to one program; Python only runs between
-chunks (logging, evaluation, checkpoints).
+REJECT and GRAD are optional, and they work with any teacher:
+- REJECT: a criterion on the task scores gives an accept mask. The protagonist trains on the
+  accepted tasks, upsampled back to K. The antagonist and the teacher see the full batch unless
+  configured otherwise: the teacher needs the rejected tasks to learn what lies outside the
+  zone.
+- GRAD: the per-task gradient norms of the protagonist's PPO loss, at the parameters before the
+  update, combined with the teacher's own reward.
+The rollouts are the same with or without them, and every collected protagonist step counts,
+rejected ones included.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
 import jax
@@ -26,43 +36,105 @@ from zone.envs.maze.solver import solve
 from zone.nets import StudentNet
 from zone.teachers.base import Teacher
 
+PROTAGONIST, ANTAGONIST = 0, 1
+
 
 @struct.dataclass
 class CurriculumState:
-    """Everything a run carries from one update to the next (and checkpoints)."""
+    """Everything a run carries from one update to the next (and checkpoints). ``students``
+    holds the protagonist (and the antagonist) stacked on a leading axis."""
 
-    student: TrainState
+    students: TrainState
     teacher: Any
     key: jax.Array
     update: jax.Array
 
+    @property
+    def protagonist(self) -> TrainState:
+        return student_at(self.students, PROTAGONIST)
+
+
+def student_at(students: TrainState, index: int) -> TrainState:
+    return jax.tree_util.tree_map(lambda x: x[index], students)
+
+
+@struct.dataclass
+class TaskScores:
+    """What the students' rollouts say about each of the K tasks, for ZONE and the teacher.
+
+    protagonist, antagonist: ``rollout.EpisodeStats`` (K,) each (antagonist None without one);
+    regret (K,): antagonist's best return minus protagonist's mean return (zeros without an
+    antagonist); grad_norms (K,) or None: the protagonist's per-task gradient norms;
+    accept (K,) bool: REJECT's mask (all True without REJECT); teacher_reward (K,): what the
+    teacher is paid per task; teacher_indices (K,): the tasks the teacher learns from.
+    """
+
+    protagonist: rollout.EpisodeStats
+    antagonist: Optional[rollout.EpisodeStats]
+    regret: jax.Array
+    grad_norms: Optional[jax.Array] = None
+    accept: Optional[jax.Array] = None
+    teacher_reward: Optional[jax.Array] = None
+    teacher_indices: Optional[jax.Array] = None
+
+
+def regret(protagonist: rollout.EpisodeStats, antagonist: rollout.EpisodeStats,
+           clip: bool = True) -> jax.Array:
+    """PAIRED's regret per task: the antagonist's best return over its finished episodes minus
+    the protagonist's mean return over its own (0 for a student with none), clipped at 0."""
+    value = antagonist.max_return - protagonist.mean_return
+    return jnp.maximum(value, 0.0) if clip else value
+
+
+@dataclass(frozen=True)
+class ZoneSettings:
+    """Which ZONE techniques a curriculum applies, and how.
+
+    criterion: REJECT's difficulty criterion, ``TaskScores -> (K,) accept mask``; None is no REJECT.
+    train_when_all_rejected: train on the whole batch when every task is rejected (otherwise
+        that update's protagonist step is skipped).
+    filter_antagonist, filter_teacher: let the antagonist / the teacher learn from the filtered
+        batch too (by default they see every task).
+    grad_mode: GRAD's reward combination (``zpd.teacher_reward``: add, multiply, grad_only);
+        None is no GRAD.
+    grad_weight: lambda in ``regret + lambda * g``.
+    grad_norms: compute the per-task gradient norms for the diagnostics even without GRAD.
+    """
+
+    criterion: Optional[Callable[[TaskScores], jax.Array]] = None
+    train_when_all_rejected: bool = False
+    filter_antagonist: bool = False
+    filter_teacher: bool = False
+    grad_mode: Optional[zpd.GradMode] = None
+    grad_weight: float = 1.0
+    grad_norms: bool = True
+
 
 class Curriculum:
-    """Binds a world, a teacher and a student into Algorithm 1.
+    """Binds a world, a teacher and one or two students into Algorithm 1.
 
     Args:
-        env: the student's world.
+        env: the students' world.
         teacher: proposes levels (``zone.teachers.base.Teacher``).
-        net: the student network.
-        ppo_config: the student's PPO settings (``num_steps`` per rollout).
+        net: the student network (the antagonist has the same one).
+        ppo_config: the students' PPO settings (``num_steps`` per rollout).
         num_levels: K, the tasks per update (one parallel environment each).
-        criterion: REJECT's difficulty criterion, per-task scores -> (K,) accept mask; None
-            trains on every task.
-        train_when_all_rejected: with a criterion, train on the whole batch when it rejects
-            every task (otherwise that update's student step is skipped).
+        antagonist: train an antagonist beside the protagonist (PAIRED) and score regret.
+        zone: the ZONE techniques to apply (none by default).
+        clip_regret: clip regret at 0.
     """
 
     def __init__(self, env: Maze, teacher: Teacher, net: StudentNet, ppo_config: ppo.PPOConfig,
-                 num_levels: int,
-                 criterion: Optional[Callable[[rollout.EpisodeStats], jax.Array]] = None,
-                 train_when_all_rejected: bool = False):
+                 num_levels: int, antagonist: bool = False, zone: ZoneSettings = ZoneSettings(),
+                 clip_regret: bool = True):
         self.env, self.teacher, self.net = env, teacher, net
         self.ppo_config, self.num_levels = ppo_config, num_levels
-        self.criterion, self.train_when_all_rejected = criterion, train_when_all_rejected
+        self.num_students = 2 if antagonist else 1
+        self.zone, self.clip_regret = zone, clip_regret
 
     @property
     def steps_per_update(self) -> int:
-        """Student transitions collected per update (every one counts, rejected or not)."""
+        """Protagonist transitions collected per update (every one counts, rejected or not)."""
         return self.num_levels * self.ppo_config.num_steps
 
     def init(self, key: jax.Array) -> CurriculumState:
@@ -70,54 +142,112 @@ class Curriculum:
         view = self.env.view_size
         obs = Observation(image=jnp.zeros((1, 1, view, view, 3), jnp.uint8),
                           agent_dir=jnp.zeros((1, 1), jnp.int32))
-        params = self.net.init(student_key, obs, jnp.ones((1, 1), jnp.bool_), self.net.initial_carry(1))
-        student = TrainState.create(apply_fn=self.net.apply, params=params,
-                                    tx=ppo.make_optimizer(self.ppo_config))
-        return CurriculumState(student=student, teacher=self.teacher.init(teacher_key),
+
+        def new_student(k):
+            params = self.net.init(k, obs, jnp.ones((1, 1), jnp.bool_))
+            return TrainState.create(apply_fn=self.net.apply, params=params,
+                                     tx=ppo.make_optimizer(self.ppo_config))
+
+        students = jax.vmap(new_student)(jax.random.split(student_key, self.num_students))
+        return CurriculumState(students=students, teacher=self.teacher.init(teacher_key),
                                key=run_key, update=jnp.zeros((), jnp.int32))
 
     def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Level]:
         """One round of Algorithm 1. Returns the new state, scalar metrics, and the levels."""
         key, propose_key, rollout_key, reject_key, student_key, teacher_key = jax.random.split(state.key, 6)
+        k, s = self.num_levels, self.num_students
+        students = state.students
 
         # Generate tasks.
-        levels, proposal = self.teacher.propose(propose_key, state.teacher, self.num_levels)
+        levels, proposal = self.teacher.propose(propose_key, state.teacher, k)
 
-        # Evaluate tasks: the student's rollouts on them.
-        student = state.student
-        trajectory, end = rollout.collect(
-            rollout_key, self.env, student.apply_fn, student.params,
-            self.net.initial_carry(self.num_levels), levels, self.ppo_config.num_steps)
-        scores = rollout.episode_stats(trajectory)
+        # Evaluate tasks: each student's rollouts on every level.
+        trajectories, ends = jax.vmap(self._rollout, in_axes=(0, 0, None))(
+            jax.random.split(rollout_key, s), students.params, levels)
+        stats = jax.vmap(rollout.episode_stats)(trajectories)
+        protagonist = student_at(stats, PROTAGONIST)
+        antagonist = student_at(stats, ANTAGONIST) if s > 1 else None
+        scores = TaskScores(
+            protagonist=protagonist, antagonist=antagonist,
+            regret=(regret(protagonist, antagonist, self.clip_regret) if s > 1
+                    else jnp.zeros((k,), jnp.float32)))
 
-        # REJECT: drop the tasks outside the zone and refill the batch with the accepted ones.
-        zone_metrics, train = {}, jnp.bool_(True)
-        if self.criterion is not None:
-            accept = self.criterion(scores)
-            indices = zpd.refill_indices(reject_key, accept)
-            trajectory = zpd.select(trajectory, indices, axis=1)
-            end = zpd.select(end, indices, axis=0)
-            train = accept.any() | self.train_when_all_rejected
-            zone_metrics = {"zone/rejection_rate": zpd.rejection_rate(accept),
-                            "zone/student_trained": train.astype(jnp.float32)}
+        # GRAD's scores: how far each task alone would move the protagonist.
+        zone_metrics = {}
+        if self.zone.grad_mode is not None or self.zone.grad_norms:
+            full_batch = ppo.make_batch(student_at(trajectories, PROTAGONIST),
+                                        student_at(ends, PROTAGONIST), self.ppo_config)
+            grad_norms, batch_grad_norm = zpd.grad_scores(self._loss, state.protagonist.params,
+                                                          full_batch, axis=1)
+            scores = scores.replace(grad_norms=grad_norms)
+            zone_metrics.update({"zone/grad_norm_mean": grad_norms.mean(),
+                                 "zone/grad_norm_max": grad_norms.max(),
+                                 "zone/batch_grad_norm": batch_grad_norm})
 
-        # Train the student.
-        batch = ppo.make_batch(trajectory, end, self.ppo_config)
-        trained, ppo_metrics = ppo.update(student_key, student, batch, self.ppo_config)
-        student = jax.tree_util.tree_map(lambda new, old: jnp.where(train, new, old), trained, student)
+        # REJECT: the protagonist keeps the tasks in the zone, refilled to K from them.
+        everything = jnp.arange(k)
+        indices = jnp.broadcast_to(everything, (s, k))
+        train = jnp.ones((s,), jnp.bool_)
+        teacher_indices = everything
+        if self.zone.criterion is not None:
+            accept = self.zone.criterion(scores)
+            kept = zpd.refill_indices(reject_key, accept)
+            trained = accept.any() | self.zone.train_when_all_rejected
+            indices = indices.at[PROTAGONIST].set(kept)
+            train = train.at[PROTAGONIST].set(trained)
+            if s > 1 and self.zone.filter_antagonist:
+                indices = indices.at[ANTAGONIST].set(kept)
+                train = train.at[ANTAGONIST].set(trained)
+            if self.zone.filter_teacher:
+                teacher_indices = kept
+            scores = scores.replace(accept=accept)
+            zone_metrics.update({"zone/rejection_rate": zpd.rejection_rate(accept),
+                                 "zone/student_trained": trained.astype(jnp.float32)})
 
-        # Train the teacher.
+        # Train the students.
+        new_students, ppo_metrics = jax.vmap(self._train_student)(
+            jax.random.split(student_key, s), students, trajectories, ends, indices)
+        students = jax.tree_util.tree_map(
+            lambda new, old: jnp.where(train.reshape((s,) + (1,) * (new.ndim - 1)), new, old),
+            new_students, students)
+
+        # Train the teacher, with GRAD's reward where it is on.
+        teacher_reward = self.teacher.reward(scores)
+        if self.zone.grad_mode is not None:
+            teacher_reward = zpd.teacher_reward(teacher_reward, scores.grad_norms,
+                                                self.zone.grad_mode, self.zone.grad_weight)
+        scores = scores.replace(teacher_reward=teacher_reward, teacher_indices=teacher_indices)
         teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
 
         metrics = {
-            **student_metrics(scores),
-            **{f"ppo/{k}": v for k, v in ppo_metrics.items()},
+            **student_metrics("student", protagonist),
+            **{f"ppo/{name}": v[PROTAGONIST] for name, v in ppo_metrics.items()},
             **zone_metrics,
             **level_metrics(levels),
-            **{f"teacher/{k}": v for k, v in teacher_metrics.items()},
+            **{f"teacher/{name}": v for name, v in teacher_metrics.items()},
         }
-        state = CurriculumState(student=student, teacher=teacher, key=key, update=state.update + 1)
+        if s > 1:
+            metrics.update(student_metrics("antagonist", antagonist))
+            metrics.update({f"antagonist/ppo/{name}": v[ANTAGONIST] for name, v in ppo_metrics.items()})
+            metrics["teacher/regret"] = scores.regret.mean()
+        state = CurriculumState(students=students, teacher=teacher, key=key, update=state.update + 1)
         return state, metrics, levels
+
+    # -- the pieces, each for one student (vmapped over the students) ------------------------
+
+    def _rollout(self, key, params, levels):
+        return rollout.collect_on_levels(key, self.env, self.net.apply, params,
+                                         self.net.initial_carry(self.num_levels), levels,
+                                         self.ppo_config.num_steps)
+
+    def _loss(self, params, batch: ppo.Batch) -> jax.Array:
+        return ppo.loss(params, self.net.apply, batch, self.ppo_config)[0]
+
+    def _train_student(self, key, student: TrainState, trajectory, end, indices):
+        trajectory = zpd.select(trajectory, indices, axis=1)
+        end = zpd.select(end, indices, axis=0)
+        batch = ppo.make_batch(trajectory, end, self.ppo_config)
+        return ppo.update(key, student, batch, self.ppo_config)
 
     def run(self, state: CurriculumState, num_updates: int):
         """``num_updates`` updates in one ``lax.scan``. Returns the state, the metrics stacked
@@ -137,16 +267,16 @@ class Curriculum:
         return state, metrics, jax.tree_util.tree_map(lambda x: x[-1], levels)
 
 
-def student_metrics(scores: rollout.EpisodeStats) -> dict:
-    """Return and solve rate over every episode the student finished in the rollouts."""
-    episodes = scores.num_episodes.sum()
+def student_metrics(prefix: str, stats: rollout.EpisodeStats) -> dict:
+    """Return and solve rate over every episode a student finished in its rollouts."""
+    episodes = stats.num_episodes.sum()
     safe = jnp.maximum(episodes, 1)
     return {
-        "train/return": jnp.where(episodes > 0,
-                                  (scores.mean_return * scores.num_episodes).sum() / safe, jnp.nan),
-        "train/solve_rate": jnp.where(episodes > 0,
-                                      (scores.solve_rate * scores.num_episodes).sum() / safe, jnp.nan),
-        "train/episodes": episodes,
+        f"{prefix}/return": jnp.where(episodes > 0,
+                                      (stats.mean_return * stats.num_episodes).sum() / safe, jnp.nan),
+        f"{prefix}/solve_rate": jnp.where(episodes > 0,
+                                          (stats.solve_rate * stats.num_episodes).sum() / safe, jnp.nan),
+        f"{prefix}/episodes": episodes,
     }
 
 

@@ -1,26 +1,63 @@
-"""The student network of PAIRED (ucl-dark/paired), in flax.
+"""The networks of PAIRED (ucl-dark/paired), in flax: the student and the teacher.
 
-    view (5, 5, 3) -> conv 3x3, 16 filters, valid -> ReLU -> flatten (144)
-    direction one-hot (4) -> linear 5
-    concat (149) -> LSTM 256 -> actor: linear 32 -> tanh -> linear 7
-                             -> critic: linear 32 -> tanh -> linear 1
+Both are an encoder, an LSTM core and two heads:
 
-The network runs over whole sequences ``(T, B, ...)``: everything but the LSTM's recurrence
+    student: view (5, 5, 3) -> conv 3x3, 16 filters, valid -> ReLU -> flatten (144)
+             direction one-hot (4) -> linear 5
+    teacher: grid (15, 15, 3) -> conv 3x3, 128 filters, valid -> ReLU -> flatten (21,632)
+             step one-hot (num_steps + 1) -> linear 10;  noise (50)
+    both:    concat -> LSTM 256 -> actor: linear 32 -> tanh -> linear (7 actions | 169 cells)
+                                -> critic: linear 32 -> tanh -> linear 1
+
+The networks run over whole sequences ``(T, B, ...)``: everything but the LSTM's recurrence
 (the convolution, the LSTM's input projection, the heads) is one batched product over all
-``T * B`` steps, and only ``h @ W_hh`` stays sequential (``zone.lstm``). A rollout calls it with
-``T = 1``; the PPO update replays the whole rollout in one call.
+``T * B`` steps, and only ``h @ W_hh`` stays sequential (``zone.lstm``). A rollout calls them
+with ``T = 1``; the PPO update replays the whole rollout in one call. For the teacher this
+matters most: its input projection (21,692 x 1,024) is nearly all of its 22M weights.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import jax
 import jax.numpy as jnp
 import flax.linen as nn
 
+from zone.envs.maze.editor import EditorObservation
 from zone.envs.maze.env import NUM_ACTIONS, NUM_DIRECTIONS, Observation
 from zone.lstm import LSTMCarry, lstm_recurrence
+
+
+class RecurrentActorCritic(nn.Module):
+    """The shared core: features (T*B, F) -> LSTM -> (logits (T, B, num_actions), values (T, B),
+    carry). ``carry`` None starts from the zero state."""
+
+    num_actions: int
+    lstm_size: int = 256
+    head_size: int = 32
+
+    @nn.compact
+    def __call__(self, features: jax.Array, resets: jax.Array, carry: Optional[LSTMCarry]):
+        t, b = resets.shape
+        if carry is None:
+            carry = LSTMCarry.zeros(b, self.lstm_size)
+        gates_in = nn.Dense(4 * self.lstm_size, name="lstm_in")(features).reshape(t, b, -1)
+        w_hh = self.param("lstm_hh", nn.initializers.orthogonal(), (self.lstm_size, 4 * self.lstm_size))
+        hidden, carry = lstm_recurrence(gates_in, w_hh, resets, carry)
+        hidden = hidden.reshape(t * b, self.lstm_size)
+
+        actor = nn.tanh(nn.Dense(self.head_size, name="actor_hidden")(hidden))
+        logits = nn.Dense(self.num_actions, name="actor_out")(actor)
+        critic = nn.tanh(nn.Dense(self.head_size, name="critic_hidden")(hidden))
+        values = nn.Dense(1, name="critic_out")(critic)
+        return logits.reshape(t, b, -1), values.reshape(t, b), carry
+
+
+def _flat_steps(x: jax.Array) -> jax.Array:
+    """(T, B, ...) -> (T * B, ...)."""
+    return x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
 
 
 @dataclass(frozen=True)
@@ -34,11 +71,11 @@ class StudentConfig:
 
 
 class StudentNet(nn.Module):
-    """Actor-critic with an LSTM core. Call: (obs, resets, carry) -> (logits, values, carry).
+    """The student. Call: (obs, resets, carry) -> (logits, values, carry).
 
     Shapes: obs fields (T, B, ...); resets (T, B) bool, True where the hidden state is zeroed
-    before the step (an episode starts there); carry (B, lstm_size) twice. Returns logits
-    (T, B, num_actions), values (T, B) and the carry after the last step.
+    before the step (an episode starts there); carry (B, lstm_size) twice, or None for zeros.
+    Returns logits (T, B, num_actions), values (T, B) and the carry after the last step.
     """
 
     num_actions: int = NUM_ACTIONS
@@ -48,25 +85,15 @@ class StudentNet(nn.Module):
     head_size: int = 32
 
     @nn.compact
-    def __call__(self, obs: Observation, resets: jax.Array, carry: LSTMCarry):
-        t, b = resets.shape
-        image = obs.image.reshape((t * b,) + obs.image.shape[2:]).astype(jnp.float32)
+    def __call__(self, obs: Observation, resets: jax.Array, carry: Optional[LSTMCarry] = None):
+        image = _flat_steps(obs.image).astype(jnp.float32)
         features = nn.Conv(self.conv_filters, (3, 3), padding="VALID", name="conv")(image)
-        features = nn.relu(features).reshape(t * b, -1)
-        direction = jax.nn.one_hot(obs.agent_dir.reshape(t * b), NUM_DIRECTIONS)
+        features = nn.relu(features).reshape(image.shape[0], -1)
+        direction = jax.nn.one_hot(_flat_steps(obs.agent_dir), NUM_DIRECTIONS)
         direction = nn.Dense(self.direction_embedding, name="direction")(direction)
         inputs = jnp.concatenate([features, direction], axis=-1)
-
-        gates_in = nn.Dense(4 * self.lstm_size, name="lstm_in")(inputs).reshape(t, b, -1)
-        w_hh = self.param("lstm_hh", nn.initializers.orthogonal(), (self.lstm_size, 4 * self.lstm_size))
-        hidden, carry = lstm_recurrence(gates_in, w_hh, resets, carry)
-        hidden = hidden.reshape(t * b, self.lstm_size)
-
-        actor = nn.tanh(nn.Dense(self.head_size, name="actor_hidden")(hidden))
-        logits = nn.Dense(self.num_actions, name="actor_out")(actor)
-        critic = nn.tanh(nn.Dense(self.head_size, name="critic_hidden")(hidden))
-        values = nn.Dense(1, name="critic_out")(critic)
-        return logits.reshape(t, b, -1), values.reshape(t, b), carry
+        return RecurrentActorCritic(self.num_actions, self.lstm_size, self.head_size,
+                                    name="core")(inputs, resets, carry)
 
     def initial_carry(self, batch: int) -> LSTMCarry:
         return LSTMCarry.zeros(batch, self.lstm_size)
@@ -76,6 +103,50 @@ def make_student(config: StudentConfig) -> StudentNet:
     return StudentNet(conv_filters=config.conv_filters,
                       direction_embedding=config.direction_embedding,
                       lstm_size=config.lstm_size, head_size=config.head_size)
+
+
+@dataclass(frozen=True)
+class TeacherNetConfig:
+    """The PAIRED teacher network's sizes (ucl-dark/paired's adversary by default)."""
+
+    conv_filters: int = 128
+    time_embedding: int = 10
+    lstm_size: int = 256
+    head_size: int = 32
+
+
+class TeacherNet(nn.Module):
+    """The PAIRED teacher over editor observations: (obs, resets, carry) -> (logits over cells
+    (T, B, num_cells), values (T, B), carry). ``num_steps`` is the editor episode length (the
+    step one-hot has ``num_steps + 1`` entries, one per possible step count)."""
+
+    num_cells: int
+    num_steps: int
+    conv_filters: int = 128
+    time_embedding: int = 10
+    lstm_size: int = 256
+    head_size: int = 32
+
+    @nn.compact
+    def __call__(self, obs: EditorObservation, resets: jax.Array,
+                 carry: Optional[LSTMCarry] = None):
+        image = _flat_steps(obs.image).astype(jnp.float32)
+        features = nn.Conv(self.conv_filters, (3, 3), padding="VALID", name="conv")(image)
+        features = nn.relu(features).reshape(image.shape[0], -1)
+        time = jax.nn.one_hot(_flat_steps(obs.time), self.num_steps + 1)
+        time = nn.Dense(self.time_embedding, name="time")(time)
+        inputs = jnp.concatenate([features, time, _flat_steps(obs.noise)], axis=-1)
+        return RecurrentActorCritic(self.num_cells, self.lstm_size, self.head_size,
+                                    name="core")(inputs, resets, carry)
+
+    def initial_carry(self, batch: int) -> LSTMCarry:
+        return LSTMCarry.zeros(batch, self.lstm_size)
+
+
+def make_teacher_net(config: TeacherNetConfig, num_cells: int, num_steps: int) -> TeacherNet:
+    return TeacherNet(num_cells=num_cells, num_steps=num_steps, conv_filters=config.conv_filters,
+                      time_embedding=config.time_embedding, lstm_size=config.lstm_size,
+                      head_size=config.head_size)
 
 
 def count_params(params) -> int:

@@ -9,7 +9,7 @@ advantage at a truncated step is zero, so its value target is its own value esti
 step before it bootstraps from that estimate instead of treating the cut as a real end.
 
 Each update replays the whole rollout through the recurrent network from the rollout's initial
-LSTM state (zero) with the stored episode resets; minibatches split the environments.
+LSTM state (zero: ``apply_fn`` gets carry None) with the stored episode resets; minibatches split the environments.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import optax
 from flax import struct
 from flax.training.train_state import TrainState
 
-from zone.lstm import LSTMCarry
 from zone.rollout import RolloutEnd, Trajectory
 
 ADVANTAGE_EPS = 1e-8
@@ -97,8 +96,7 @@ def loss_terms(params, apply_fn: Callable, batch: Batch, config: PPOConfig):
     """The PPO loss pieces per step, (T, B) each: policy, value and entropy terms, and the
     diagnostics (approximate KL, clipped share)."""
     traj = batch.trajectory
-    carry = LSTMCarry.zeros(traj.actions.shape[1], _lstm_size(params))
-    logits, values, _ = apply_fn(params, traj.obs, traj.resets, carry)
+    logits, values, _ = apply_fn(params, traj.obs, traj.resets, None)
     log_softmax = jax.nn.log_softmax(logits)
     log_probs = jnp.take_along_axis(log_softmax, traj.actions[..., None], -1)[..., 0]
     entropy = -(jnp.exp(log_softmax) * log_softmax).sum(-1)
@@ -132,10 +130,6 @@ def total_loss(terms: dict, config: PPOConfig) -> jax.Array:
 def loss(params, apply_fn: Callable, batch: Batch, config: PPOConfig):
     terms = loss_terms(params, apply_fn, batch, config)
     return total_loss(terms, config), {k: v.mean() for k, v in terms.items()}
-
-
-def _lstm_size(params) -> int:
-    return params["params"]["lstm_hh"].shape[0]
 
 
 def _split_envs(tree, order, minibatches: int):

@@ -1,6 +1,7 @@
-"""Collecting a student's experience on a batch of levels, and what it says about each level.
+"""Collecting experience in a batch of worlds, and what a student's rollout says about each level.
 
-One rollout plays ``num_steps`` steps on each of B levels in parallel, replaying each level when
+``collect`` serves every learner (students in the maze, the PAIRED teacher in the editor). One
+student rollout plays ``num_steps`` steps on each of B levels in parallel, replaying each level when
 an episode ends (MiniGrid auto-replay), starting from a zero LSTM state. The stored
 ``Trajectory`` is what the PPO update replays; ``episode_stats`` reduces it to per-level
 results (returns of the episodes finished inside the rollout) for teachers and ZONE.
@@ -8,26 +9,26 @@ results (returns of the episodes finished inside the rollout) for teachers and Z
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
 from flax import struct
 
-from zone.envs.maze.env import Maze, Observation
+from zone.envs.maze.env import Maze
 from zone.envs.maze.level import Level
 from zone.lstm import LSTMCarry
 
 
 @struct.dataclass
 class Trajectory:
-    """Arrays are (T, B, ...), time first.
+    """Arrays are (T, B, ...), time first; ``obs`` is the world's observation pytree.
 
     resets: the LSTM state is zeroed before this step (an episode starts here).
     done: the episode ended at this step; truncated: it ended at the time limit, not the goal.
     """
 
-    obs: Observation
+    obs: Any
     resets: jax.Array
     actions: jax.Array
     log_probs: jax.Array
@@ -40,26 +41,26 @@ class Trajectory:
 
 @struct.dataclass
 class RolloutEnd:
-    """What follows the last step: its observation, whether it starts an episode, the carry,
-    and the critic's value there (B,) for bootstrapping."""
+    """What follows the last step: the world's observation and state, whether an episode starts
+    there, the carry, and the critic's value there (B,) for bootstrapping."""
 
-    obs: Observation
+    obs: Any
+    state: Any
     resets: jax.Array
     carry: LSTMCarry
     value: jax.Array
 
 
-def collect(key: jax.Array, env: Maze, apply_fn: Callable, params, initial_carry: LSTMCarry,
-            levels: Level, num_steps: int) -> tuple[Trajectory, RolloutEnd]:
-    """Plays ``num_steps`` steps of the student on each level (B levels, batched).
+def collect(key: jax.Array, step_env: Callable, apply_fn: Callable, params,
+            initial_carry: LSTMCarry, obs, state, num_steps: int) -> tuple[Trajectory, RolloutEnd]:
+    """Plays ``num_steps`` steps of a policy in B worlds at once, from their first observations.
 
-    ``apply_fn(params, obs, resets, carry) -> (logits, values, carry)`` on (T, B) inputs.
+    ``step_env(keys (B,), state, actions (B,)) -> (obs, state, reward, done, info)`` is a batched
+    world step with auto-reset (``info`` holds ``solved`` and ``truncated``);
+    ``apply_fn(params, obs, resets, carry) -> (logits, values, carry)`` runs on (T, B) inputs.
     """
-    batch = levels.agent_dir.shape[0]
-    reset_key, steps_key = jax.random.split(key)
-    obs, state = jax.vmap(env.reset_to_level)(jax.random.split(reset_key, batch), levels)
+    batch = initial_carry.h.shape[0]
     resets = jnp.ones((batch,), jnp.bool_)
-    step_env = jax.vmap(env.step)
 
     def step(carry, step_key):
         obs, state, resets, lstm = carry
@@ -76,12 +77,25 @@ def collect(key: jax.Array, env: Maze, apply_fn: Callable, params, initial_carry
         return (next_obs, state, done, lstm), record
 
     (obs, state, resets, lstm), trajectory = jax.lax.scan(
-        step, (obs, state, resets, initial_carry), jax.random.split(steps_key, num_steps))
+        step, (obs, state, resets, initial_carry), jax.random.split(key, num_steps))
     _, last_values, _ = apply_fn(params, add_time_axis(obs), resets[None], lstm)
-    return trajectory, RolloutEnd(obs=obs, resets=resets, carry=lstm, value=last_values[0])
+    return trajectory, RolloutEnd(obs=obs, state=state, resets=resets, carry=lstm,
+                                  value=last_values[0])
 
 
-def add_time_axis(obs: Observation) -> Observation:
+def collect_on_levels(key: jax.Array, env: Maze, apply_fn: Callable, params,
+                      initial_carry: LSTMCarry, levels: Level,
+                      num_steps: int) -> tuple[Trajectory, RolloutEnd]:
+    """A student's rollout of ``num_steps`` on each of B levels (batched), replaying a level
+    whenever its episode ends."""
+    batch = levels.agent_dir.shape[0]
+    reset_key, steps_key = jax.random.split(key)
+    obs, state = jax.vmap(env.reset_to_level)(jax.random.split(reset_key, batch), levels)
+    return collect(steps_key, jax.vmap(env.step), apply_fn, params, initial_carry, obs, state,
+                   num_steps)
+
+
+def add_time_axis(obs):
     """Adds a leading length-1 axis to every field."""
     return jax.tree_util.tree_map(lambda x: x[None], obs)
 

@@ -22,14 +22,20 @@ import optax
 
 @dataclass(frozen=True)
 class RejectConfig:
-    """REJECT's settings for teachers judged by return (DR, and any teacher without a
-    criterion of its own): accept a task when the student's mean return on it lies in
-    [return_min, return_max]. With every task rejected the student update is skipped, unless
-    ``train_when_all_rejected``."""
+    """REJECT's settings. The criterion: ``regret`` accepts a task when regret > 0 (PAIRED's:
+    the protagonist does worse than the antagonist); ``return`` when the protagonist's mean
+    return lies in [return_min, return_max] (DR, or any teacher); ``auto`` is regret when there
+    is an antagonist and return otherwise. With every task rejected the protagonist's update is
+    skipped, unless ``train_when_all_rejected``. The filtered batch trains the protagonist;
+    ``filter_antagonist`` and ``filter_teacher`` filter theirs too (off by default: the teacher
+    needs the zero-regret tasks to learn what lies outside the zone)."""
 
+    criterion: Literal["auto", "regret", "return"] = "auto"
     return_min: float = 0.1
     return_max: float = 0.9
     train_when_all_rejected: bool = False
+    filter_antagonist: bool = False
+    filter_teacher: bool = False
 
 
 def positive_regret(regret: jax.Array) -> jax.Array:
@@ -73,18 +79,24 @@ def rejection_rate(accept: jax.Array) -> jax.Array:
 # -- GRAD ---------------------------------------------------------------------------------------
 
 
-def per_task_grad_norms(loss_fn: Callable, params, tasks, axis: int = 1) -> jax.Array:
-    """g_k = || d loss(params, task k alone) / d params || for every task, by ``vmap``.
+def grad_scores(loss_fn: Callable, params, tasks, axis: int = 1) -> tuple[jax.Array, jax.Array]:
+    """GRAD's scores: g_k = || d loss(params, task k alone) / d params || for every task, by
+    ``vmap`` over the tasks, and the norm of the whole batch's gradient.
 
-    ``loss_fn(params, tasks)`` takes a batch with the task axis at ``axis``; each task is passed
-    as a batch of one. The norm covers every parameter (actor and critic), before clipping.
-    Returns (K,).
+    ``loss_fn(params, tasks)`` takes a batch with the task axis at ``axis`` and averages over its
+    steps; each task is passed as a batch of one. With tasks of equal length the batch loss is
+    the mean of the per-task losses, so the batch gradient is the mean of the per-task ones and
+    comes at no extra cost. Norms cover every parameter (actor and critic), before clipping.
+    Returns (per-task norms (K,), batch norm ()).
     """
     def one(task):
         single = jax.tree_util.tree_map(lambda x: jnp.expand_dims(x, axis), task)
-        return optax.tree.norm(jax.grad(loss_fn)(params, single))
+        return jax.grad(loss_fn)(params, single)
 
-    return jax.vmap(one, in_axes=(axis,))(tasks)
+    grads = jax.vmap(one, in_axes=(axis,))(tasks)
+    per_task = jax.vmap(optax.tree.norm)(grads)
+    batch = optax.tree.norm(jax.tree_util.tree_map(lambda g: g.mean(0), grads))
+    return per_task, batch
 
 
 GradMode = Literal["add", "multiply", "grad_only"]

@@ -18,7 +18,13 @@ import tyro
 from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
 from zone.teachers.dr import DRConfig
+from zone.teachers.paired import PAIREDConfig
 from zone.zpd import RejectConfig
+
+# The teacher algorithms, and the ZONE techniques that apply to each.
+ALGOS = ("dr", "paired", "grad-only")
+ZONE_CHOICES = {"dr": ("none", "reject"), "paired": ("none", "reject", "grad", "reject+grad"),
+                "grad-only": ("none", "reject")}
 
 # The held-out mazes the PAIRED papers report (dcd's results files), plus FourRooms.
 PAPER_EVAL_MAZES = ("FourRooms", "SixteenRooms", "Labyrinth", "Labyrinth2", "Maze", "Maze2")
@@ -45,12 +51,27 @@ class EvalConfig:
 
 
 @dataclass(frozen=True)
+class GradConfig:
+    """GRAD: how the teacher's reward combines with the protagonist's per-task gradient norm g:
+    ``add`` is regret + weight * g (sparse rewards, the maze), ``multiply`` is regret * g (dense
+    rewards). ``log_norms`` computes the norms for the diagnostics in every variant."""
+
+    mode: Literal["add", "multiply"] = "add"
+    weight: float = 1.0
+    log_norms: bool = True
+
+
+@dataclass(frozen=True)
 class TrainConfig:
     """Everything that defines a training run."""
 
-    algo: Literal["dr"] = "dr"
-    zone: Literal["none", "reject"] = "none"
-    """ZONE technique: reject drops tasks outside [reject.return_min, reject.return_max]"""
+    algo: Literal["dr", "paired", "grad-only"] = "dr"
+    """the teacher: domain randomisation, PAIRED, or PAIRED's teacher paid the protagonist's
+    per-task gradient norm alone (GRAD-only)"""
+    zone: Literal["none", "reject", "grad", "reject+grad"] = "none"
+    """ZONE techniques: reject trains the protagonist only on tasks in the zone (regret > 0 with
+    an antagonist, else return in [reject.return_min, reject.return_max]); grad adds the
+    per-task gradient norm to PAIRED's reward"""
     seed: int = 0
     total_steps: int = 250_000_000
     """student transitions to collect (every collected one counts)"""
@@ -60,7 +81,9 @@ class TrainConfig:
     student: StudentConfig = field(default_factory=StudentConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     dr: DRConfig = field(default_factory=DRConfig)
+    paired: PAIREDConfig = field(default_factory=PAIREDConfig)
     reject: RejectConfig = field(default_factory=RejectConfig)
+    grad: GradConfig = field(default_factory=GradConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     updates_per_chunk: int = 1
     """updates compiled into one program between two returns to Python (more than one runs them
@@ -71,17 +94,43 @@ class TrainConfig:
     """updates between saved images of training levels"""
     tensorboard: bool = True
 
+    def __post_init__(self):
+        allowed = ZONE_CHOICES.get(self.algo)
+        if allowed is None:
+            raise ValueError(f"unknown algo {self.algo!r}; expected one of {', '.join(ALGOS)}")
+        if self.zone not in allowed:
+            reason = ("DR's teacher does not learn, so GRAD has nothing to reward"
+                      if self.algo == "dr" else "GRAD-only already pays the teacher GRAD alone")
+            raise ValueError(f"--zone {self.zone} does not apply to --algo {self.algo} ({reason}); "
+                             f"choose one of {', '.join(allowed)}")
+
+    @property
+    def variant(self) -> str:
+        """The run's name in the paper's terms: paired, paired+reject+grad, dr+reject, ..."""
+        return self.algo if self.zone == "none" else f"{self.algo}+{self.zone}"
+
+    @property
+    def uses_reject(self) -> bool:
+        return "reject" in self.zone
+
+    @property
+    def uses_grad(self) -> bool:
+        return "grad" in self.zone or self.algo == "grad-only"
+
 
 PRESETS: dict[str, dict] = {
     "paper": {},
     # The paper's world (15x15 mazes, 25 random walls, 250-step episodes) with a student small
     # enough for 2 CPU cores: LSTM 64 instead of 256, 16 levels per update instead of 32, 3x the
-    # learning rate and a little entropy; 5M steps; evaluation on five held-out mazes.
+    # learning rate and a little entropy; 5M steps; evaluation on five held-out mazes. PAIRED's
+    # teacher gets 16 conv filters and an LSTM of 64 (1.1M weights instead of 22M) and the
+    # same learning rate.
     "cpu": {
         "total_steps": 5_000_000,
         "num_levels": 16,
         "student": {"lstm_size": 64},
         "ppo": {"learning_rate": 3e-4, "entropy_coef": 0.01},
+        "paired": {"net": {"conv_filters": 16, "lstm_size": 64}, "ppo": {"learning_rate": 3e-4}},
         "eval": {"mazes": ("SixteenRooms", "Labyrinth", "Maze", "MediumMaze", "FourRooms"),
                  "episodes": 50, "every": 50},
         "checkpoint_every": 50,

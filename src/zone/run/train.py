@@ -8,6 +8,7 @@ update count, so a resumed run writes the same ``metrics.jsonl`` as one never st
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -15,7 +16,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
-from zone.curriculum import Curriculum, CurriculumState
+from zone.curriculum import Curriculum, CurriculumState, ZoneSettings
 from zone.envs.maze.env import Maze
 from zone.envs.maze.render import level_grid, save_gif, save_png, render_state
 from zone.evaluate import episode_states, evaluate
@@ -26,7 +27,9 @@ from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, CheckpointError,
                             MetricsLog, load_checkpoint, save_checkpoint)
 from zone.teachers.dr import DomainRandomisation
+from zone.teachers.paired import PAIREDTeacher
 from zone import zpd
+from zone.zpd import RejectConfig
 
 # Config fields a resumed run may change without changing what it computes up to that point.
 RESUMABLE_CHANGES = ("total_steps", "tensorboard")
@@ -35,18 +38,34 @@ TIMING_FIELDS = ("sps", "time")
 
 
 def build_curriculum(config: TrainConfig) -> Curriculum:
+    """The curriculum a config describes: its world, teacher, students and ZONE techniques."""
     maze = config.maze
     env = Maze(max_steps=maze.max_steps, view_size=maze.view_size)
-    if config.algo == "dr":
-        teacher = DomainRandomisation(maze.height, maze.width, config.dr)
-    else:
-        raise ValueError(f"unknown algo {config.algo!r}")
-    criterion = None
-    if config.zone == "reject":
-        low, high = config.reject.return_min, config.reject.return_max
-        criterion = lambda scores: zpd.return_in_range(scores.mean_return, low, high)
+    paired = config.algo in ("paired", "grad-only")
+    teacher = (PAIREDTeacher(maze.height, maze.width, config.paired) if paired
+               else DomainRandomisation(maze.height, maze.width, config.dr))
+    reject = config.reject
+    settings = ZoneSettings(grad_norms=config.grad.log_norms, grad_weight=config.grad.weight)
+    if config.uses_reject:
+        criterion = reject.criterion if reject.criterion != "auto" else ("regret" if paired else "return")
+        if criterion == "regret" and not paired:
+            raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
+        settings = dataclasses.replace(
+            settings, criterion=_criterion(criterion, reject),
+            train_when_all_rejected=reject.train_when_all_rejected,
+            filter_antagonist=reject.filter_antagonist, filter_teacher=reject.filter_teacher)
+    if config.uses_grad:
+        mode = "grad_only" if config.algo == "grad-only" else config.grad.mode
+        settings = dataclasses.replace(settings, grad_mode=mode)
     return Curriculum(env, teacher, make_student(config.student), config.ppo, config.num_levels,
-                      criterion, config.reject.train_when_all_rejected)
+                      antagonist=paired, zone=settings, clip_regret=config.paired.clip_regret)
+
+
+def _criterion(name: str, reject: RejectConfig):
+    if name == "regret":
+        return lambda scores: zpd.positive_regret(scores.regret)
+    low, high = reject.return_min, reject.return_max
+    return lambda scores: zpd.return_in_range(scores.protagonist.mean_return, low, high)
 
 
 def _every_chunks(updates: int, chunk: int) -> int:
@@ -70,7 +89,9 @@ class Trainer:
 
     def _initial_state(self, resume: bool) -> tuple[CurriculumState, int]:
         run_dir, checkpoint = self.run_dir, self.run_dir / CHECKPOINT_NAME
-        fresh = self.curriculum.init(jax.random.PRNGKey(self.config.seed))
+        # Compiled, the initialisation holds no eager intermediates (PAIRED's teacher has 22M
+        # weights: eager initialisation raised the run's peak memory by 0.4 GB).
+        fresh = jax.jit(self.curriculum.init)(jax.random.PRNGKey(self.config.seed))
         config_dict = config_lib.to_dict(self.config)
         if resume and checkpoint.exists():
             state, update = load_checkpoint(checkpoint, fresh, config_dict, RESUMABLE_CHANGES)
@@ -144,7 +165,7 @@ class Trainer:
     def evaluate(self, update: int) -> dict:
         key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.config.seed),
                                                     EVAL_STREAM), update)
-        return evaluate(key, self.state.student.params, self.state.student.apply_fn,
+        return evaluate(key, self.state.protagonist.params, self.state.protagonist.apply_fn,
                         self.config.student.lstm_size, self.config.maze.view_size,
                         self.config.eval.mazes, self.config.eval.episodes, self.config.eval.greedy)
 
@@ -163,7 +184,7 @@ class Trainer:
             family = prefabs.get(name)
             level_key, play_key = jax.random.split(jax.random.fold_in(base, i))
             level = jax.jit(family.sample)(level_key)
-            states = episode_states(play_key, self.state.student.params, self.state.student.apply_fn,
+            states = episode_states(play_key, self.state.protagonist.params, self.state.protagonist.apply_fn,
                                     self.config.student.lstm_size, level, family.max_steps,
                                     self.config.maze.view_size, self.config.eval.greedy)
             frames = [render_state(jax.device_get(s)) for s in states]

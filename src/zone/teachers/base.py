@@ -5,9 +5,12 @@ A teacher is an object with three pure functions over its own state pytree:
 - ``init(key) -> state``
 - ``propose(key, state, n) -> (levels, proposal)``: n levels, batched, and whatever the teacher
   needs later to learn from them (its own trajectory for PAIRED, noise and goals for Goal GAN).
-- ``update(key, state, proposal, scores) -> (state, metrics)``: ``scores`` carries per-task
-  results of the student (``zone.rollout.EpisodeStats`` and, with ZONE, regret, gradient norms
-  and the accept mask); metrics is a dict of scalars.
+- ``reward(scores) -> (K,)``: the teacher's own reward per task (PAIRED: regret). With GRAD the
+  curriculum combines it with the per-task gradient norms.
+- ``update(key, state, proposal, scores) -> (state, metrics)``: ``scores`` is a
+  ``zone.curriculum.TaskScores``: the students' per-task results, regret, and with ZONE the
+  gradient norms and accept mask; ``scores.teacher_reward`` is what the teacher is paid and
+  ``scores.teacher_indices`` the tasks it learns from. metrics is a dict of scalars.
 
 The curriculum loop (``zone.curriculum``) calls nothing else, so a new teacher plugs in without
 touching it.
@@ -26,5 +29,7 @@ class Teacher(Protocol):
     def init(self, key: jax.Array) -> Any: ...
 
     def propose(self, key: jax.Array, state: Any, n: int) -> tuple[Level, Any]: ...
+
+    def reward(self, scores: Any) -> jax.Array: ...
 
     def update(self, key: jax.Array, state: Any, proposal: Any, scores: Any) -> tuple[Any, dict]: ...

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import jax
+import jax.numpy as jnp
 
 from zone.envs.maze.editor import Editor
 
@@ -33,6 +34,10 @@ class DomainRandomisation:
         cells = jax.random.randint(cells_key, (n, self.editor.num_steps), 0, self.editor.num_cells)
         levels = jax.vmap(self.editor.build)(jax.random.split(build_key, n), cells)
         return levels, ()
+
+    def reward(self, scores):
+        """DR is never paid: its own reward is 0 for every task."""
+        return jnp.zeros_like(scores.regret)
 
     def update(self, key, state, proposal, scores):
         return state, {}

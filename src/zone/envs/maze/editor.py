@@ -6,6 +6,13 @@ places the goal (clearing a wall there), the last places the agent (clearing a w
 the chosen cell holds the goal, the agent goes to a uniformly random free cell instead). The
 agent's start direction is uniformly random. Cells are indexed ``x + y * width`` over the
 interior. Domain randomisation and the PAIRED teacher both build their levels with these rules.
+
+For the PAIRED teacher the editor is also a world with the usual interface: ``reset(key) ->
+(obs, state)`` and ``step(key, state, cell) -> (obs, state, reward, done, info)``. Its
+observation is what ucl-dark/paired's adversary sees: the whole grid, border included, in
+MiniGrid's (object, colour, state) encoding indexed ``[x, y, channel]``; the step count; and
+fresh U(0, 1) noise every step. Its reward is always 0 (the curriculum pays the teacher at the
+end), and ``done`` is set on the last placement.
 """
 
 from __future__ import annotations
@@ -14,11 +21,13 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from zone.envs.maze.env import EMPTY, GOAL, GREEN, GREY, NUM_DIRECTIONS, WALL
 from zone.envs.maze.level import Level
-from zone.envs.maze.env import NUM_DIRECTIONS
 
 # Marks the goal and agent as not yet placed.
 UNPLACED = -1
+# MiniGrid's object id and colour for the agent (its state channel holds the direction).
+AGENT, RED = 10, 0
 
 
 @struct.dataclass
@@ -32,11 +41,23 @@ class EditorState:
     time: jax.Array
 
 
-class Editor:
-    """The editor for an ``height x width`` interior and ``num_walls`` wall placements."""
+@struct.dataclass
+class EditorObservation:
+    """image (W + 2, H + 2, 3) uint8 indexed [x, y, channel]; time () int32, the placements
+    made so far; noise (noise_dim,) float32, fresh U(0, 1) values."""
 
-    def __init__(self, height: int = 13, width: int = 13, num_walls: int = 50):
+    image: jax.Array
+    time: jax.Array
+    noise: jax.Array
+
+
+class Editor:
+    """The editor for an ``height x width`` interior and ``num_walls`` wall placements, with
+    ``noise_dim`` noise values in each observation."""
+
+    def __init__(self, height: int = 13, width: int = 13, num_walls: int = 50, noise_dim: int = 50):
         self.height, self.width, self.num_walls = height, width, num_walls
+        self.noise_dim = noise_dim
         self.num_cells = height * width
         self.num_steps = num_walls + 2
 
@@ -44,7 +65,7 @@ class Editor:
         """Cell index -> (x, y) int32."""
         return jnp.stack([cell % self.width, cell // self.width]).astype(jnp.int32)
 
-    def reset(self, key: jax.Array) -> EditorState:
+    def start(self, key: jax.Array) -> EditorState:
         """An empty interior; the start direction is drawn now, as the reference does."""
         return EditorState(
             wall_map=jnp.zeros((self.height, self.width), jnp.bool_),
@@ -54,8 +75,8 @@ class Editor:
             time=jnp.zeros((), jnp.int32),
         )
 
-    def step(self, key: jax.Array, state: EditorState, cell: jax.Array) -> EditorState:
-        """Applies the placement for this step's ``cell``."""
+    def place(self, key: jax.Array, state: EditorState, cell: jax.Array) -> EditorState:
+        """Applies the placement rule of this step to ``cell`` (an interior cell index)."""
         x, y = self.cell_xy(cell)
         t = state.time
         is_wall_step = t < self.num_walls
@@ -80,15 +101,55 @@ class Editor:
     def build(self, key: jax.Array, cells: jax.Array) -> Level:
         """Plays a whole episode of ``num_steps`` cell choices and returns the level."""
         reset_key, step_key = jax.random.split(key)
-        state = self.reset(reset_key)
+        state = self.start(reset_key)
 
         def body(state, inputs):
             k, cell = inputs
-            return self.step(k, state, cell), None
+            return self.place(k, state, cell), None
 
         keys = jax.random.split(step_key, self.num_steps)
         state, _ = jax.lax.scan(body, state, (keys, cells))
         return to_level(state)
+
+    # -- the editor as the teacher's world ---------------------------------------------------
+
+    def observe(self, key: jax.Array, state: EditorState) -> EditorObservation:
+        """What the teacher sees before choosing its next cell."""
+        objects = jnp.where(state.wall_map, WALL, EMPTY).astype(jnp.uint8)
+        colours = jnp.where(state.wall_map, GREY, 0).astype(jnp.uint8)
+        states = jnp.zeros_like(objects)
+        rows, cols = jnp.meshgrid(jnp.arange(self.height), jnp.arange(self.width), indexing="ij")
+        is_goal = (cols == state.goal_pos[0]) & (rows == state.goal_pos[1])
+        is_agent = (cols == state.agent_pos[0]) & (rows == state.agent_pos[1])
+        objects = jnp.where(is_goal, GOAL, jnp.where(is_agent, AGENT, objects))
+        colours = jnp.where(is_goal, GREEN, jnp.where(is_agent, RED, colours))
+        states = jnp.where(is_agent, state.agent_dir.astype(jnp.uint8), states)
+        border = jnp.array([WALL, GREY, 0], jnp.uint8)
+        grid = jnp.stack([objects, colours, states], axis=-1)
+        grid = jnp.pad(grid, ((1, 1), (1, 1), (0, 0)))
+        edge = jnp.zeros((self.height + 2, self.width + 2), jnp.bool_)
+        edge = edge.at[0].set(True).at[-1].set(True).at[:, 0].set(True).at[:, -1].set(True)
+        grid = jnp.where(edge[..., None], border, grid)
+        return EditorObservation(
+            image=grid.swapaxes(0, 1),
+            time=state.time,
+            noise=jax.random.uniform(key, (self.noise_dim,), jnp.float32),
+        )
+
+    def reset(self, key: jax.Array) -> tuple[EditorObservation, EditorState]:
+        """An empty grid and the teacher's first observation."""
+        start_key, noise_key = jax.random.split(key)
+        state = self.start(start_key)
+        return self.observe(noise_key, state), state
+
+    def step(self, key: jax.Array, state: EditorState, cell: jax.Array):
+        """One placement. Returns (obs, state, reward, done, info) like the maze; the reward is
+        0 and ``done`` is True after the last placement."""
+        place_key, noise_key = jax.random.split(key)
+        state = self.place(place_key, state, cell)
+        done = state.time >= self.num_steps
+        info = {"solved": jnp.bool_(False), "truncated": jnp.bool_(False)}
+        return self.observe(noise_key, state), state, jnp.float32(0.0), done, info
 
 
 def to_level(state: EditorState) -> Level:
