@@ -10,21 +10,21 @@ import jax
 import jax.numpy as jnp
 
 from zone import ppo, rollout
-from zone.bench import _time, machine, matmul_rate, student_flops_per_transition, update_flops
+from zone.bench import (DR_BENCHMARK, _time, machine, matmul_rate, student_flops_per_transition,
+                         update_flops)
 from zone.lstm import LSTMCarry, lstm_recurrence
-from zone.run.config import TrainConfig
 from zone.run.train import build_curriculum
 
 
 def main():
-    config = TrainConfig()
+    config = DR_BENCHMARK
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))
     student, net = state.protagonist, curriculum.net
     k, t, h = config.num_levels, config.ppo.num_steps, config.student.lstm_size
     levels, _ = curriculum.teacher.propose(jax.random.PRNGKey(1), (), k)
 
-    collect = jax.jit(lambda p, key: rollout.collect(key, curriculum.env, student.apply_fn, p,
+    collect = jax.jit(lambda p, key: rollout.collect_on_levels(key, curriculum.env, student.apply_fn, p,
                                                      net.initial_carry(k), levels, t))
     trajectory, end = collect(student.params, jax.random.PRNGKey(2))
     batch = ppo.make_batch(trajectory, end, config.ppo)

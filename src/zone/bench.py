@@ -8,6 +8,10 @@
 - dr: domain-randomisation training at the paper configuration (32 levels x 256 steps, LSTM
   256, 5 PPO epochs): student steps/s, and the GFLOP/s that the update's matrix products
   amount to (``update_flops``), against the measured matmul peak.
+- paired, paired+reject+grad: PAIRED at the paper configuration (teacher: 22.5M weights, 32
+  editor episodes of 52 steps, 5 PPO epochs; two students), protagonist steps/s, GFLOP/s, and
+  the peak resident memory of a fresh process that builds, compiles and runs it. ``paired`` is
+  plain PAIRED (no per-task gradient norms at all); ``paired+reject+grad`` the full variant.
 """
 
 from __future__ import annotations
@@ -22,8 +26,16 @@ import jax.numpy as jnp
 from zone.envs.maze.editor import Editor
 from zone.envs.maze.env import NUM_ACTIONS, Maze
 from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
-from zone.run.config import TrainConfig
+from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
+
+# DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics.
+DR_BENCHMARK = replace_nested(TrainConfig(), {"grad": {"log_norms": False}})
+# The PAIRED variants ``zone bench`` times, as config overrides of the paper configuration.
+PAIRED_BENCHMARKS = {
+    "paired": {"algo": "paired", "zone": "none", "grad": {"log_norms": False}},
+    "paired+reject+grad": {"algo": "paired", "zone": "reject+grad"},
+}
 
 
 def machine() -> str:
@@ -106,11 +118,33 @@ def student_flops_per_transition(config: TrainConfig) -> int:
     return 2 * macs
 
 
+def teacher_flops_per_step(config: TrainConfig) -> int:
+    """Matrix-product FLOPs of one forward pass of the PAIRED teacher on one editor step."""
+    net, maze = config.paired.net, config.maze
+    conv_out = maze.height * maze.width
+    editor_steps = config.paired.num_walls + 2
+    inputs = conv_out * net.conv_filters + net.time_embedding + config.paired.noise_dim
+    macs = (conv_out * 9 * 3 * net.conv_filters + (editor_steps + 1) * net.time_embedding
+            + (inputs + net.lstm_size) * 4 * net.lstm_size
+            + 2 * net.lstm_size * net.head_size + net.head_size * (conv_out + 1))
+    return 2 * macs
+
+
 def update_flops(config: TrainConfig) -> float:
-    """FLOPs of one DR update: the rollout's forward pass, then per epoch a forward and a
-    backward pass (counted as twice the forward)."""
-    per_step = student_flops_per_transition(config)
-    return config.num_levels * config.ppo.num_steps * per_step * (1 + 3 * config.ppo.epochs)
+    """FLOPs of one update: per learner the rollout's forward pass, then per epoch a forward
+    and a backward pass (counted as twice the forward). PAIRED counts two students and the
+    teacher; per-task gradient norms add one forward and backward pass of the protagonist."""
+    student_steps = config.num_levels * config.ppo.num_steps
+    per_student = student_steps * student_flops_per_transition(config) * (1 + 3 * config.ppo.epochs)
+    if config.algo == "dr":
+        total = per_student
+    else:
+        teacher_steps = config.num_levels * (config.paired.num_walls + 2)
+        total = (2 * per_student + teacher_steps * teacher_flops_per_step(config)
+                 * (1 + 3 * config.paired.ppo.epochs))
+    if config.uses_grad or config.grad.log_norms:
+        total += student_steps * student_flops_per_transition(config) * 3
+    return total
 
 
 def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, float]:
@@ -131,6 +165,29 @@ def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, floa
     return curriculum.steps_per_update / seconds, seconds, update_flops(config) / 1e9
 
 
+def _measure_in_fresh_process(name: str, updates: int, queue) -> None:
+    import resource
+
+    config = replace_nested(TrainConfig(), PAIRED_BENCHMARKS[name])
+    sps, seconds, gflop = training_rate(config, updates)
+    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / 1e9
+    queue.put((sps, seconds, gflop, peak_gb))
+
+
+def paired_rate(name: str, updates: int) -> tuple[float, float, float, float]:
+    """(protagonist steps/s, s/update, GFLOP/update, peak resident GB) of a PAIRED variant,
+    measured in a fresh process so the peak memory is that run's alone."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    queue = context.Queue()
+    worker = context.Process(target=_measure_in_fresh_process, args=(name, updates, queue))
+    worker.start()
+    result = queue.get()
+    worker.join()
+    return result
+
+
 def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
     print(f"machine: {machine()}")
     results = {}
@@ -149,10 +206,22 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
         print(f"LSTM pass T=256 B=32 H=256:   {results['lstm_custom_us']:8.1f} us/step hand-written "
               f"backward, {results['lstm_autodiff_us']:.1f} us/step autodiff")
     if "dr" in what:
-        sps, seconds, gflop = training_rate(TrainConfig(), updates)
+        sps, seconds, gflop = training_rate(DR_BENCHMARK, updates)
         results.update(dr_sps=sps, dr_seconds_per_update=seconds, dr_gflop_per_update=gflop)
         rate = gflop / seconds
         print(f"DR training, paper config:    {sps:10,.0f} student steps/s ({seconds:.2f} s/update, "
               f"{gflop:.0f} GFLOP/update = {rate:.0f} GFLOP/s, "
               f"{100 * rate / results['matmul_peak']:.0f}% of the matmul peak)")
+    for name in PAIRED_BENCHMARKS:
+        if name not in what:
+            continue
+        sps, seconds, gflop, peak_gb = paired_rate(name, updates)
+        results.update({f"{name}_sps": sps, f"{name}_seconds_per_update": seconds,
+                        f"{name}_gflop_per_update": gflop, f"{name}_peak_gb": peak_gb})
+        print(f"{name + ', paper config:':30s}{sps:10,.0f} protagonist steps/s ({seconds:.2f} s/update, "
+              f"{gflop:.0f} GFLOP/update = {gflop / seconds:.0f} GFLOP/s), peak memory {peak_gb:.2f} GB")
+    if "paired" in what and "paired+reject+grad" in what:
+        overhead = results["paired+reject+grad_seconds_per_update"] / results["paired_seconds_per_update"] - 1
+        results["reject_grad_overhead"] = overhead
+        print(f"REJECT+GRAD on top of PAIRED:  {100 * overhead:+.1f}% time per update")
     return results

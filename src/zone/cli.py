@@ -16,7 +16,8 @@ from zone.run.config import TrainConfig
 
 USAGE = """usage: zone {train,eval,levels,bench} [--help] ...
 
-  train   train a student (and teacher): zone train --algo dr --preset cpu --run-dir DIR
+  train   train a student (and teacher): zone train --algo paired --zone reject+grad --preset cpu
+          (--algo dr|paired|grad-only, --zone none|reject|grad|reject+grad)
   eval    evaluate a run's latest checkpoint on held-out mazes: zone eval DIR
   levels  print or draw a maze: zone levels Labyrinth --png labyrinth.png
   bench   measure environment and training speed on this machine
@@ -64,7 +65,8 @@ class Levels:
 class Bench:
     """Measure speed on this machine (paper configuration: 32 envs x 256 steps, LSTM 256)."""
 
-    what: tuple[Literal["matmul", "env", "lstm", "dr"], ...] = ("matmul", "env", "lstm", "dr")
+    what: tuple[Literal["matmul", "env", "lstm", "dr", "paired", "paired+reject+grad"], ...] = (
+        "matmul", "env", "lstm", "dr", "paired", "paired+reject+grad")
     updates: int = 3
     """timed training updates (after one warm-up chunk)"""
 
@@ -122,7 +124,7 @@ def _eval(argv: list[str]) -> int:
     config = config_lib.load(args.run_dir / CONFIG_NAME)
     curriculum = build_curriculum(config)
     state, update = load_checkpoint(args.run_dir / CHECKPOINT_NAME,
-                                    curriculum.init(jax.random.PRNGKey(config.seed)),
+                                    jax.jit(curriculum.init)(jax.random.PRNGKey(config.seed)),
                                     config_lib.to_dict(config))
     mazes = args.mazes or config.eval.mazes
     episodes = args.episodes or config.eval.episodes

@@ -30,6 +30,33 @@ from zone.envs.maze.env import NUM_ACTIONS, NUM_DIRECTIONS, Observation
 from zone.lstm import LSTMCarry, lstm_recurrence
 
 
+class PatchConv(nn.Module):
+    """A valid, stride-1 convolution over observations, as one matrix product over image
+    patches: (N, H, W, C) -> (N, H - kh + 1, W - kw + 1, features).
+
+    Same parameters and initialisation as ``flax.linen.Conv`` (kernel (kh, kw, C, features),
+    bias). Written as a 2-D product because XLA's CPU convolution measured 2-3x slower here,
+    forward and weight gradient (the teacher's conv over 1,664 grids: about 190 ms against
+    80 ms). No gradient flows to the images: they are observations, not parameters.
+    """
+
+    features: int
+    kernel_size: tuple[int, int] = (3, 3)
+
+    @nn.compact
+    def __call__(self, images: jax.Array) -> jax.Array:
+        kh, kw = self.kernel_size
+        n, h, w, c = images.shape
+        out_h, out_w = h - kh + 1, w - kw + 1
+        kernel = self.param("kernel", nn.initializers.lecun_normal(), (kh, kw, c, self.features))
+        bias = self.param("bias", nn.initializers.zeros, (self.features,))
+        images = jax.lax.stop_gradient(images)
+        patches = jnp.concatenate([images[:, i:i + out_h, j:j + out_w, :]
+                                   for i in range(kh) for j in range(kw)], axis=-1)
+        out = patches.reshape(-1, kh * kw * c) @ kernel.reshape(-1, self.features) + bias
+        return out.reshape(n, out_h, out_w, self.features)
+
+
 class RecurrentActorCritic(nn.Module):
     """The shared core: features (T*B, F) -> LSTM -> (logits (T, B, num_actions), values (T, B),
     carry). ``carry`` None starts from the zero state."""
@@ -87,7 +114,7 @@ class StudentNet(nn.Module):
     @nn.compact
     def __call__(self, obs: Observation, resets: jax.Array, carry: Optional[LSTMCarry] = None):
         image = _flat_steps(obs.image).astype(jnp.float32)
-        features = nn.Conv(self.conv_filters, (3, 3), padding="VALID", name="conv")(image)
+        features = PatchConv(self.conv_filters, name="conv")(image)
         features = nn.relu(features).reshape(image.shape[0], -1)
         direction = jax.nn.one_hot(_flat_steps(obs.agent_dir), NUM_DIRECTIONS)
         direction = nn.Dense(self.direction_embedding, name="direction")(direction)
@@ -131,7 +158,7 @@ class TeacherNet(nn.Module):
     def __call__(self, obs: EditorObservation, resets: jax.Array,
                  carry: Optional[LSTMCarry] = None):
         image = _flat_steps(obs.image).astype(jnp.float32)
-        features = nn.Conv(self.conv_filters, (3, 3), padding="VALID", name="conv")(image)
+        features = PatchConv(self.conv_filters, name="conv")(image)
         features = nn.relu(features).reshape(image.shape[0], -1)
         time = jax.nn.one_hot(_flat_steps(obs.time), self.num_steps + 1)
         time = nn.Dense(self.time_embedding, name="time")(time)

@@ -28,7 +28,9 @@ class RejectConfig:
     is an antagonist and return otherwise. With every task rejected the protagonist's update is
     skipped, unless ``train_when_all_rejected``. The filtered batch trains the protagonist;
     ``filter_antagonist`` and ``filter_teacher`` filter theirs too (off by default: the teacher
-    needs the zero-regret tasks to learn what lies outside the zone)."""
+    needs the zero-regret tasks to learn what lies outside the zone). With ``filter_teacher`` and
+    nothing accepted, the teacher still learns from the whole batch: skipping it would leave a
+    teacher whose every task is rejected with no signal to change."""
 
     criterion: Literal["auto", "regret", "return"] = "auto"
     return_min: float = 0.1

@@ -29,6 +29,7 @@ CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.zckpt"
 METRICS_NAME = "metrics.jsonl"
 CONFIG_NAME = "config.json"
+RUN_INFO_NAME = "run.json"
 
 
 class CheckpointError(ValueError):
@@ -155,3 +156,36 @@ def _finite(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+def run_info(variant: str) -> dict:
+    """What identifies a run beyond its config: the variant's name, and the code and library
+    versions that produced it (the git commit when the package runs from a checkout)."""
+    import platform
+    import subprocess
+    import time
+
+    import jax
+
+    import zone
+
+    source = Path(zone.__file__).resolve().parent
+
+    def git(*args):
+        try:
+            done = subprocess.run(["git", *args], cwd=source, capture_output=True, text=True,
+                                  timeout=10, check=False)
+        except (OSError, subprocess.TimeoutExpired):
+            return None
+        return done.stdout.strip() if done.returncode == 0 else None
+
+    commit = git("rev-parse", "HEAD")
+    return {
+        "variant": variant,
+        "zone_version": zone.__version__,
+        "git_commit": commit,
+        "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")) if commit else None,
+        "jax_version": jax.__version__,
+        "python": platform.python_version(),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }

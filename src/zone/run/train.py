@@ -9,6 +9,7 @@ update count, so a resumed run writes the same ``metrics.jsonl`` as one never st
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import time
 from pathlib import Path
@@ -24,8 +25,9 @@ from zone.envs.maze import prefabs
 from zone.nets import make_student
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
-from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, CheckpointError,
-                            MetricsLog, load_checkpoint, save_checkpoint)
+from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME,
+                            CheckpointError, MetricsLog, load_checkpoint, run_info,
+                            save_checkpoint, write_atomic)
 from zone.teachers.dr import DomainRandomisation
 from zone.teachers.paired import PAIREDTeacher
 from zone import zpd
@@ -105,6 +107,8 @@ class Trainer:
         (run_dir / "images").mkdir(exist_ok=True)
         self.log.truncate_after(0)
         config_lib.save(self.config, run_dir / CONFIG_NAME)
+        write_atomic(run_dir / RUN_INFO_NAME,
+                     json.dumps(run_info(self.config.variant), indent=2).encode())
         return fresh, 0
 
     # -- the loop -----------------------------------------------------------------------------

@@ -56,6 +56,10 @@ class Editor:
     ``noise_dim`` noise values in each observation."""
 
     def __init__(self, height: int = 13, width: int = 13, num_walls: int = 50, noise_dim: int = 50):
+        if not 0 <= num_walls <= height * width - 2:
+            # The agent needs a free cell besides the goal's whatever the walls chosen.
+            raise ValueError(f"num_walls must be between 0 and {height * width - 2} for a "
+                             f"{height}x{width} interior, got {num_walls}")
         self.height, self.width, self.num_walls = height, width, num_walls
         self.noise_dim = noise_dim
         self.num_cells = height * width
