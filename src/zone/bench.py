@@ -12,10 +12,13 @@
   editor episodes of 52 steps, 5 PPO epochs; two students), protagonist steps/s, GFLOP/s, and
   the peak resident memory of a fresh process that builds, compiles and runs it. ``paired`` is
   plain PAIRED (no per-task gradient norms at all); ``paired+reject+grad`` the full variant.
+- seeds: aggregate student steps/s of 1 seed and of 8 seeds trained in one program (``vmap``
+  over the seed axis), DR and PAIRED at the ``cpu`` preset.
 """
 
 from __future__ import annotations
 
+import functools
 import os
 import platform
 import time
@@ -26,7 +29,7 @@ import jax.numpy as jnp
 from zone.envs.maze.editor import Editor
 from zone.envs.maze.env import NUM_ACTIONS, Maze
 from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
-from zone.run.config import TrainConfig, replace_nested
+from zone.run.config import TrainConfig, preset, replace_nested
 from zone.run.train import build_curriculum
 
 # DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics.
@@ -147,13 +150,20 @@ def update_flops(config: TrainConfig) -> float:
     return total
 
 
-def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, float]:
+def training_rate(config: TrainConfig, updates: int,
+                  seeds: int | None = None) -> tuple[float, float, float]:
     """(student steps/s, seconds per update, GFLOP per update) for ``config``, run as the
-    trainer runs it: compiled chunks of ``config.updates_per_chunk`` updates, back to back."""
+    trainer runs it: compiled chunks of ``config.updates_per_chunk`` updates, back to back.
+    With ``seeds`` that many seeds train in one program (``vmap``) and steps/s is their sum."""
     curriculum = build_curriculum(config)
-    state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
     chunk = config.updates_per_chunk
-    compiled = jax.jit(curriculum.run, static_argnums=1).lower(state, chunk).compile()
+    run = functools.partial(curriculum.run, num_updates=chunk)
+    if seeds is None:
+        state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
+    else:
+        state = jax.jit(jax.vmap(curriculum.init))(jax.random.split(jax.random.PRNGKey(0), seeds))
+        run = jax.vmap(run)
+    compiled = jax.jit(run).lower(state).compile()
     state, metrics, _ = compiled(state)  # warm-up: first-touch allocations
     jax.block_until_ready(metrics)
     chunks = max(1, updates // chunk)
@@ -162,7 +172,8 @@ def training_rate(config: TrainConfig, updates: int) -> tuple[float, float, floa
         state, metrics, _ = compiled(state)
     jax.block_until_ready(metrics)
     seconds = (time.perf_counter() - start) / (chunks * chunk)
-    return curriculum.steps_per_update / seconds, seconds, update_flops(config) / 1e9
+    copies = seeds or 1
+    return copies * curriculum.steps_per_update / seconds, seconds, copies * update_flops(config) / 1e9
 
 
 def _measure_in_fresh_process(name: str, updates: int, queue) -> None:
@@ -220,6 +231,14 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
                         f"{name}_gflop_per_update": gflop, f"{name}_peak_gb": peak_gb})
         print(f"{name + ', paper config:':30s}{sps:10,.0f} protagonist steps/s ({seconds:.2f} s/update, "
               f"{gflop:.0f} GFLOP/update = {gflop / seconds:.0f} GFLOP/s), peak memory {peak_gb:.2f} GB")
+    if "seeds" in what:
+        for algo in ("dr", "paired"):
+            config = replace_nested(preset("cpu"), {"algo": algo})
+            one, _, _ = training_rate(config, updates)
+            eight, _, _ = training_rate(config, updates, seeds=8)
+            results.update({f"seeds_{algo}_1": one, f"seeds_{algo}_8": eight})
+            print(f"{algo} at the cpu preset, seeds in one program: 1 seed {one:9,.0f} steps/s, "
+                  f"8 seeds {eight:9,.0f} steps/s in all ({eight / one:.2f}x)")
     if "paired" in what and "paired+reject+grad" in what:
         overhead = results["paired+reject+grad_seconds_per_update"] / results["paired_seconds_per_update"] - 1
         results["reject_grad_overhead"] = overhead

@@ -139,6 +139,25 @@ PRESETS: dict[str, dict] = {
 }
 
 
+def parse_seeds(text) -> tuple[int, ...]:
+    """Seeds from ``a:b`` (a to b - 1), ``a,b,c``, or a list of ints; anything else stops with
+    what was expected."""
+    try:
+        if isinstance(text, (list, tuple)):
+            seeds = tuple(int(s) for s in text)
+        elif ":" in str(text):
+            low, high = (int(v) for v in str(text).split(":"))
+            seeds = tuple(range(low, high))
+        else:
+            seeds = tuple(int(v) for v in str(text).split(","))
+    except ValueError:
+        raise ValueError(f"seeds {text!r}: expected START:STOP (e.g. 0:10) or a list "
+                         f"(e.g. 0,3,7)") from None
+    if not seeds:
+        raise ValueError(f"seeds {text!r} names no seed")
+    return seeds
+
+
 def replace_nested(config, overrides: dict):
     """A copy of a (nested) dataclass with the fields in ``overrides`` replaced."""
     changes = {}

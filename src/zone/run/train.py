@@ -9,12 +9,14 @@ update count, so a resumed run writes the same ``metrics.jsonl`` as one never st
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import time
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from zone.curriculum import Curriculum, CurriculumState, ZoneSettings
@@ -70,30 +72,32 @@ def _criterion(name: str, reject: RejectConfig):
     return lambda scores: zpd.return_in_range(scores.protagonist.mean_return, low, high)
 
 
+def updates_for(config: TrainConfig) -> int:
+    """The number of updates a run of ``config`` trains (total_steps rounded up to updates)."""
+    return math.ceil(config.total_steps / (config.num_levels * config.ppo.num_steps))
+
+
 def _every_chunks(updates: int, chunk: int) -> int:
     return max(1, math.ceil(updates / chunk))
 
 
-class Trainer:
-    """Runs (or resumes) one training run in ``run_dir``."""
+def seed_dir(run_dir: Path, seed: int) -> Path:
+    """Where seed ``seed`` of a several-seed run lives."""
+    return Path(run_dir) / f"seed_{seed}"
 
-    def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False,
-                 progress: bool = True):
-        self.config, self.run_dir, self.progress = config, Path(run_dir), progress
-        self.curriculum = build_curriculum(config)
-        self.num_updates = math.ceil(config.total_steps / self.curriculum.steps_per_update)
-        self.chunk = min(config.updates_per_chunk, self.num_updates)
+
+class _SeedRun:
+    """One seed's share of a run: its config, directory, metrics log and tensorboard writer.
+    Its directory is laid out exactly as a single-seed run's."""
+
+    def __init__(self, config: TrainConfig, run_dir: Path):
+        self.config, self.run_dir = config, Path(run_dir)
         self.log = MetricsLog(self.run_dir / METRICS_NAME)
-        self._compiled: dict[int, object] = {}
-        self.state, self.start_update = self._initial_state(resume)
+        self.writer = None
 
-    # -- set-up -------------------------------------------------------------------------------
-
-    def _initial_state(self, resume: bool) -> tuple[CurriculumState, int]:
+    def start(self, fresh: CurriculumState, resume: bool) -> tuple[CurriculumState, int]:
+        """The state to continue from (a checkpoint's, or ``fresh``) and its update count."""
         run_dir, checkpoint = self.run_dir, self.run_dir / CHECKPOINT_NAME
-        # Compiled, the initialisation holds no eager intermediates (PAIRED's teacher has 22M
-        # weights: eager initialisation raised the run's peak memory by 0.4 GB).
-        fresh = jax.jit(self.curriculum.init)(jax.random.PRNGKey(self.config.seed))
         config_dict = config_lib.to_dict(self.config)
         if resume and checkpoint.exists():
             state, update = load_checkpoint(checkpoint, fresh, config_dict, RESUMABLE_CHANGES)
@@ -111,88 +115,160 @@ class Trainer:
                      json.dumps(run_info(self.config.variant), indent=2).encode())
         return fresh, 0
 
+    def open_tensorboard(self, start_step: int) -> None:
+        if self.config.tensorboard:
+            from tensorboardX import SummaryWriter
+            self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=start_step or None)
+
+    def write(self, rows: list[dict]) -> None:
+        self.log.append(rows)
+        if self.writer is not None:
+            for row in rows:
+                for k, v in row.items():
+                    if k != "update" and v is not None and np.isfinite(v):
+                        self.writer.add_scalar(k, v, row["env_steps"])
+            self.writer.flush()
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+
+
+class Trainer:
+    """Runs (or resumes) a training run in ``run_dir``.
+
+    With ``seeds`` the seeds train together in one compiled program (``vmap`` over a leading
+    seed axis of the whole state), each in its own ``run_dir/seed_<n>`` laid out as a
+    single-seed run; ``config.seed`` is then replaced by each seed. Each seed's numbers are those
+    of the seed trained alone (to float tolerance): nothing in an update mixes seeds.
+    """
+
+    def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False,
+                 progress: bool = True, seeds: tuple[int, ...] | None = None):
+        self.config, self.run_dir, self.progress = config, Path(run_dir), progress
+        self.batched = seeds is not None
+        if self.batched:
+            if not seeds or len(set(seeds)) != len(seeds):
+                raise ValueError(f"--seeds needs distinct seeds, got {list(seeds)}")
+            self.runs = [_SeedRun(dataclasses.replace(config, seed=s), seed_dir(run_dir, s))
+                         for s in seeds]
+        else:
+            self.runs = [_SeedRun(config, run_dir)]
+        self.curriculum = build_curriculum(config)
+        self.num_updates = updates_for(config)
+        self.chunk = min(config.updates_per_chunk, self.num_updates)
+        self._compiled: dict[int, object] = {}
+        self.state, self.start_update = self._initial_state(resume)
+
+    @property
+    def seeds(self) -> list[int]:
+        return [run.config.seed for run in self.runs]
+
+    def seed_state(self, i: int) -> CurriculumState:
+        """The state of the i-th seed."""
+        return jax.tree_util.tree_map(lambda x: x[i], self.state) if self.batched else self.state
+
+    # -- set-up -------------------------------------------------------------------------------
+
+    def _initial_state(self, resume: bool) -> tuple[CurriculumState, int]:
+        # Compiled, the initialisation holds no eager intermediates (PAIRED's teacher has 22M
+        # weights: eager initialisation raised the run's peak memory by 0.4 GB).
+        init = jax.jit(self.curriculum.init)
+        started = [run.start(init(jax.random.PRNGKey(run.config.seed)), resume) for run in self.runs]
+        updates = {update for _, update in started}
+        if len(updates) > 1:
+            at = ", ".join(f"seed {run.config.seed} at update {u}"
+                           for run, (_, u) in zip(self.runs, started))
+            raise CheckpointError(f"{self.run_dir}: the seeds' checkpoints disagree ({at}); resume "
+                                  f"each seed_<n> directory on its own")
+        if not self.batched:
+            return started[0][0], started[0][1]
+        states = [state for state, _ in started]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states), updates.pop()
+
     # -- the loop -----------------------------------------------------------------------------
 
     def run(self) -> dict:
-        """Trains to ``total_steps``; returns the last held-out evaluation."""
+        """Trains to ``total_steps``; returns the last held-out evaluation (of the first seed)."""
         config, steps_per_update = self.config, self.curriculum.steps_per_update
         eval_chunks = _every_chunks(config.eval.every, self.chunk)
         checkpoint_chunks = _every_chunks(config.checkpoint_every, self.chunk)
         image_chunks = _every_chunks(config.images_every, self.chunk)
-        writer = self._tensorboard()
-        last_eval: dict = {}
+        for run in self.runs:
+            run.open_tensorboard(self.start_update * steps_per_update)
+        last_eval: list[dict] = [{} for _ in self.runs]
         update = self.start_update
-        with _Progress(self.progress, self.num_updates * steps_per_update,
-                       update * steps_per_update) as bar:
+        with _Progress(self.progress, self.num_updates * steps_per_update * len(self.runs),
+                       update * steps_per_update * len(self.runs)) as bar:
             while update < self.num_updates:
                 length = min(self.chunk, self.num_updates - update)
                 chunk_fn = self._compile(length)
                 started = time.perf_counter()
                 self.state, metrics, levels = chunk_fn(self.state)
-                metrics = jax.device_get(metrics)
+                metrics, levels = jax.device_get((metrics, levels))
                 elapsed = time.perf_counter() - started
-                sps = length * steps_per_update / elapsed
-                rows = [{"update": update + i + 1, "env_steps": (update + i + 1) * steps_per_update,
-                         "sps": sps, "time": elapsed / length,
-                         **{k: float(v[i]) for k, v in metrics.items()}} for i in range(length)]
+                sps = length * steps_per_update * len(self.runs) / elapsed
+                first = update
                 update += length
                 chunk_index = update // self.chunk
                 final = update >= self.num_updates
-                if final or chunk_index % eval_chunks == 0:
-                    last_eval = self.evaluate(update)
-                    rows[-1].update(last_eval)
-                if final or chunk_index % image_chunks == 0:
-                    save_png(level_grid(jax.device_get(levels)),
-                             self.run_dir / "images" / f"levels_{update:07d}.png")
-                self.log.append(rows)
-                if writer is not None:
-                    for row in rows:
-                        for k, v in row.items():
-                            if k != "update" and v is not None and np.isfinite(v):
-                                writer.add_scalar(k, v, row["env_steps"])
-                    writer.flush()
-                if final or chunk_index % checkpoint_chunks == 0:
-                    save_checkpoint(self.run_dir / CHECKPOINT_NAME, self.state, update,
-                                    config_lib.to_dict(config))
-                bar.advance(length * steps_per_update, sps)
-        if writer is not None:
-            writer.close()
-        return last_eval
+                for i, run in enumerate(self.runs):
+                    seed_metrics = ({k: v[i] for k, v in metrics.items()} if self.batched
+                                    else metrics)
+                    rows = [{"update": first + j + 1, "env_steps": (first + j + 1) * steps_per_update,
+                             "sps": sps, "time": elapsed / length,
+                             **{k: float(v[j]) for k, v in seed_metrics.items()}}
+                            for j in range(length)]
+                    if final or chunk_index % eval_chunks == 0:
+                        last_eval[i] = self.evaluate(update, i)
+                        rows[-1].update(last_eval[i])
+                    if final or chunk_index % image_chunks == 0:
+                        seed_levels = (jax.tree_util.tree_map(lambda x: x[i], levels)
+                                       if self.batched else levels)
+                        save_png(level_grid(seed_levels),
+                                 run.run_dir / "images" / f"levels_{update:07d}.png")
+                    run.write(rows)
+                    if final or chunk_index % checkpoint_chunks == 0:
+                        save_checkpoint(run.run_dir / CHECKPOINT_NAME, self.seed_state(i), update,
+                                        config_lib.to_dict(run.config))
+                bar.advance(length * steps_per_update * len(self.runs), sps)
+        for run in self.runs:
+            run.close()
+        return last_eval[0]
 
     def _compile(self, length: int):
         """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it)."""
         if length not in self._compiled:
-            self._compiled[length] = jax.jit(self.curriculum.run, static_argnums=1).lower(
-                self.state, length).compile()
+            chunk = functools.partial(self.curriculum.run, num_updates=length)
+            if self.batched:
+                chunk = jax.vmap(chunk)
+            self._compiled[length] = jax.jit(chunk).lower(self.state).compile()
         return self._compiled[length]
 
-    def evaluate(self, update: int) -> dict:
-        key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(self.config.seed),
+    def evaluate(self, update: int, i: int = 0) -> dict:
+        """Held-out evaluation of the i-th seed's protagonist."""
+        config, protagonist = self.runs[i].config, self.seed_state(i).protagonist
+        key = jax.random.fold_in(jax.random.fold_in(jax.random.PRNGKey(config.seed),
                                                     EVAL_STREAM), update)
-        return evaluate(key, self.state.protagonist.params, self.state.protagonist.apply_fn,
-                        self.config.student.lstm_size, self.config.maze.view_size,
-                        self.config.eval.mazes, self.config.eval.episodes, self.config.eval.greedy)
-
-    def _tensorboard(self):
-        if not self.config.tensorboard:
-            return None
-        from tensorboardX import SummaryWriter
-        return SummaryWriter(str(self.run_dir / "tb"),
-                             purge_step=self.start_update * self.curriculum.steps_per_update or None)
+        return evaluate(key, protagonist.params, protagonist.apply_fn,
+                        config.student.lstm_size, config.maze.view_size,
+                        config.eval.mazes, config.eval.episodes, config.eval.greedy)
 
     def save_gifs(self) -> list[Path]:
-        """A GIF of the current student playing one episode on each evaluation maze."""
+        """A GIF of each seed's final student playing one episode on each evaluation maze."""
         paths = []
-        base = jax.random.fold_in(jax.random.PRNGKey(self.config.seed), GIF_STREAM)
-        for i, name in enumerate(self.config.eval.mazes):
-            family = prefabs.get(name)
-            level_key, play_key = jax.random.split(jax.random.fold_in(base, i))
-            level = jax.jit(family.sample)(level_key)
-            states = episode_states(play_key, self.state.protagonist.params, self.state.protagonist.apply_fn,
-                                    self.config.student.lstm_size, level, family.max_steps,
-                                    self.config.maze.view_size, self.config.eval.greedy)
-            frames = [render_state(jax.device_get(s)) for s in states]
-            paths.append(save_gif(frames, self.run_dir / "images" / f"final_{name}.gif"))
+        for i, run in enumerate(self.runs):
+            config, protagonist = run.config, self.seed_state(i).protagonist
+            base = jax.random.fold_in(jax.random.PRNGKey(config.seed), GIF_STREAM)
+            for j, name in enumerate(config.eval.mazes):
+                family = prefabs.get(name)
+                level_key, play_key = jax.random.split(jax.random.fold_in(base, j))
+                level = jax.jit(family.sample)(level_key)
+                states = episode_states(play_key, protagonist.params, protagonist.apply_fn,
+                                        config.student.lstm_size, level, family.max_steps,
+                                        config.maze.view_size, config.eval.greedy)
+                frames = [render_state(jax.device_get(s)) for s in states]
+                paths.append(save_gif(frames, run.run_dir / "images" / f"final_{name}.gif"))
         return paths
 
 

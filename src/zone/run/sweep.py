@@ -1,0 +1,173 @@
+"""Sweeps: a spec names cells (algorithm x ZONE variant x override grid), each trained over the
+same seeds in one program, all under one output folder with an index.
+
+A spec is a TOML file:
+
+    preset = "cpu"                    # the base config (paper or cpu)
+    seeds = "0:10"                    # START:STOP or a list of seeds
+    cells = [                         # algorithm and ZONE variant(s) per entry
+      {algo = "paired", zone = ["none", "reject", "grad", "reject+grad"]},
+      {algo = "grad-only"},
+    ]
+    [overrides]                       # applied to every cell (dotted keys for nested fields)
+    total_steps = 5_000_000
+    [grid]                            # each key a list: one cell per combination
+    "ppo.learning_rate" = [1e-4, 3e-4]
+
+The output folder holds ``index.json`` (every cell: name, variant, overrides, seeds, state)
+and one folder per cell with a run directory per seed (``<cell>/seed_<n>``). A sweep started
+again skips the cells already finished and resumes the unfinished ones from their checkpoints,
+so an interruption loses at most the updates since the last checkpoint.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import tomllib
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from zone.run import config as config_lib
+from zone.run.config import PRESETS, TrainConfig, parse_seeds
+from zone.run.files import CHECKPOINT_NAME, METRICS_NAME, MetricsLog, write_atomic
+
+INDEX_NAME = "index.json"
+SPEC_KEYS = {"preset", "seeds", "cells", "overrides", "grid"}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One configuration of a sweep, trained over ``seeds``."""
+
+    name: str
+    config: TrainConfig
+    seeds: tuple[int, ...]
+    overrides: dict = field(default_factory=dict)
+
+
+def _nested(flat: dict, where: str) -> dict:
+    """{"ppo.learning_rate": x} -> {"ppo": {"learning_rate": x}}."""
+    out: dict = {}
+    for key, value in flat.items():
+        parts = key.split(".")
+        node = out
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ValueError(f"{where}: {key!r} sets a field inside a value")
+        node[parts[-1]] = tuple(value) if isinstance(value, list) else value
+    return out
+
+
+def _merge(base: dict, extra: dict) -> dict:
+    out = dict(base)
+    for key, value in extra.items():
+        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
+    return out
+
+
+def load_spec(path: Path) -> list[Cell]:
+    """The cells a spec file describes; a malformed spec stops with one line saying where."""
+    path = Path(path)
+    try:
+        spec = tomllib.loads(path.read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise ValueError(f"cannot read sweep spec {path}: {err}") from None
+    unknown = set(spec) - SPEC_KEYS
+    if unknown:
+        raise ValueError(f"{path}: unknown key(s) {', '.join(sorted(unknown))}; "
+                         f"expected {', '.join(sorted(SPEC_KEYS))}")
+    preset_name = spec.get("preset", "paper")
+    if preset_name not in PRESETS:
+        raise ValueError(f"{path}: unknown preset {preset_name!r}; known: {', '.join(PRESETS)}")
+    seeds = parse_seeds(spec.get("seeds", "0:1"))
+    overrides = _nested(spec.get("overrides", {}), f"{path} [overrides]")
+    grid = spec.get("grid", {})
+    for key, values in grid.items():
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"{path} [grid]: {key!r} must be a non-empty list")
+    entries = spec.get("cells") or [{"algo": "dr"}]
+
+    cells = []
+    for n, entry in enumerate(entries):
+        where = f"{path} cells[{n}]"
+        if set(entry) - {"algo", "zone"}:
+            raise ValueError(f"{where}: only algo and zone may be given, got {sorted(entry)}")
+        zones = entry.get("zone", "none")
+        for zone in zones if isinstance(zones, list) else [zones]:
+            for combo in itertools.product(*grid.values()):
+                chosen = dict(zip(grid, combo))
+                changes = _merge(_merge(PRESETS[preset_name], overrides), _nested(chosen, where))
+                changes = _merge(changes, {"algo": entry.get("algo", "dr"), "zone": zone})
+                try:
+                    config = config_lib.replace_nested(TrainConfig(), changes)
+                except (TypeError, ValueError) as err:
+                    raise ValueError(f"{where}: {str(err).splitlines()[0]}") from None
+                suffix = "".join(f"__{k}={v}" for k, v in chosen.items())
+                cells.append(Cell(name=config.variant + suffix, config=config, seeds=seeds,
+                                  overrides=chosen))
+    names = [cell.name for cell in cells]
+    duplicates = sorted({name for name in names if names.count(name) > 1})
+    if duplicates:
+        raise ValueError(f"{path}: cells repeat: {', '.join(duplicates)}")
+    return cells
+
+
+def cell_finished(out: Path, cell: Cell) -> bool:
+    """Whether every seed of the cell has its final update logged and checkpointed."""
+    from zone.run.train import seed_dir, updates_for
+
+    last = updates_for(cell.config)
+    for seed in cell.seeds:
+        run = seed_dir(out / cell.name, seed)
+        rows = MetricsLog(run / METRICS_NAME).read() if (run / METRICS_NAME).exists() else []
+        if not rows or rows[-1]["update"] < last or not (run / CHECKPOINT_NAME).exists():
+            return False
+    return True
+
+
+def run_cell(out: Path, cell: Cell, progress: bool = False) -> str:
+    """Trains one cell (all its seeds in one program), resuming it if it was started."""
+    from zone.run.train import Trainer, seed_dir
+
+    if cell_finished(out, cell):
+        return "done"
+    started = any((seed_dir(out / cell.name, s) / METRICS_NAME).exists() for s in cell.seeds)
+    trainer = Trainer(cell.config, out / cell.name, resume=started, progress=progress,
+                      seeds=cell.seeds)
+    trainer.run()
+    trainer.save_gifs()
+    return "done"
+
+
+def write_index(out: Path, cells: list[Cell], states: dict[str, str], errors: dict[str, str]) -> None:
+    index = {"cells": [{"name": c.name, "variant": c.config.variant, "algo": c.config.algo,
+                        "zone": c.config.zone, "overrides": c.overrides, "seeds": list(c.seeds),
+                        "dir": c.name, "state": states.get(c.name, "pending"),
+                        **({"error": errors[c.name]} if c.name in errors else {})}
+                       for c in cells]}
+    write_atomic(out / INDEX_NAME, json.dumps(index, indent=2).encode())
+
+
+def run_local(out: Path, cells: list[Cell], progress: bool = True) -> dict[str, str]:
+    """Runs the cells one after another on this machine. A cell that fails is reported in the
+    index and the sweep goes on; running the sweep again retries only what is unfinished."""
+    out.mkdir(parents=True, exist_ok=True)
+    states = {c.name: ("done" if cell_finished(out, c) else "pending") for c in cells}
+    errors: dict[str, str] = {}
+    write_index(out, cells, states, errors)
+    for cell in cells:
+        if states[cell.name] == "done":
+            continue
+        states[cell.name] = "running"
+        write_index(out, cells, states, errors)
+        try:
+            states[cell.name] = run_cell(out, cell, progress)
+        except Exception as err:  # a failed cell must not stop the others
+            states[cell.name] = "failed"
+            errors[cell.name] = f"{type(err).__name__}: {err}".splitlines()[0]
+            traceback.print_exc()
+        write_index(out, cells, states, errors)
+    return states

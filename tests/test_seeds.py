@@ -1,0 +1,95 @@
+"""Several seeds in one program: each seed's numbers are those of the seed trained alone, each
+seed gets a run directory laid out like a single-seed run, and a killed run resumes."""
+
+import json
+
+import numpy as np
+import pytest
+
+from zone.run.config import TrainConfig, parse_seeds, replace_nested
+from zone.run.files import CHECKPOINT_NAME, CheckpointError, MetricsLog
+from zone.run.train import TIMING_FIELDS, Trainer, seed_dir
+
+UPDATES = 4
+
+
+def tiny(algo: str, zone: str = "none") -> TrainConfig:
+    return replace_nested(TrainConfig(), {
+        "algo": algo, "zone": zone, "total_steps": 4 * 16 * UPDATES, "num_levels": 4,
+        "maze": {"height": 5, "width": 5, "max_steps": 12}, "dr": {"num_walls": 3},
+        "paired": {"num_walls": 3, "noise_dim": 4, "net": {"conv_filters": 4, "lstm_size": 8, "head_size": 8}},
+        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16},
+        "eval": {"mazes": ("TrivialMaze",), "episodes": 4, "every": 2},
+        "checkpoint_every": 2, "images_every": 2, "tensorboard": False})
+
+
+def rows_of(path):
+    return [{k: v for k, v in row.items() if k not in TIMING_FIELDS}
+            for row in MetricsLog(path / "metrics.jsonl").read()]
+
+
+def assert_rows_close(a, b):
+    assert len(a) == len(b) == UPDATES
+    for x, y in zip(a, b):
+        assert x.keys() == y.keys()
+        for k in x:
+            if x[k] is None or y[k] is None:
+                assert x[k] is y[k], k
+            else:
+                np.testing.assert_allclose(x[k], y[k], rtol=1e-4, atol=1e-5, err_msg=k)
+
+
+@pytest.mark.parametrize("algo,zone", [("dr", "reject"), ("paired", "reject+grad")])
+def test_each_seed_matches_the_seed_run_alone(tmp_path, algo, zone):
+    config = tiny(algo, zone)
+    Trainer(config, tmp_path / "together", progress=False, seeds=(3, 5)).run()
+    alone = replace_nested(config, {"seed": 5})
+    Trainer(alone, tmp_path / "alone", progress=False).run()
+    together = rows_of(seed_dir(tmp_path / "together", 5))
+    assert_rows_close(together, rows_of(tmp_path / "alone"))
+    # The other seed really is another run (or the check above proves nothing).
+    other = rows_of(seed_dir(tmp_path / "together", 3))
+    assert any(abs(a["ppo/loss"] - b["ppo/loss"]) > 1e-4 for a, b in zip(other, together))
+
+
+def test_each_seed_directory_is_a_single_seed_run(tmp_path):
+    Trainer(tiny("dr"), tmp_path / "run", progress=False, seeds=(0, 1, 2)).run()
+    for seed in (0, 1, 2):
+        run = seed_dir(tmp_path / "run", seed)
+        assert json.loads((run / "config.json").read_text())["seed"] == seed
+        assert json.loads((run / "run.json").read_text())["variant"] == "dr"
+        assert (run / CHECKPOINT_NAME).exists()
+        assert sorted(p.name for p in (run / "images").glob("levels_*.png")) == [
+            "levels_0000002.png", "levels_0000004.png"]
+        rows = MetricsLog(run / "metrics.jsonl").read()
+        assert [r["update"] for r in rows] == list(range(1, UPDATES + 1))
+        assert "eval/TrivialMaze/solve_rate" in rows[1] and "eval/TrivialMaze/solve_rate" in rows[3]
+    # A seed directory resumes on its own, as a single-seed run would.
+    longer = replace_nested(tiny("dr"), {"seed": 1, "total_steps": 4 * 16 * (UPDATES + 2)})
+    Trainer(longer, seed_dir(tmp_path / "run", 1), resume=True, progress=False).run()
+    assert len(MetricsLog(seed_dir(tmp_path / "run", 1) / "metrics.jsonl").read()) == UPDATES + 2
+
+
+def test_resumed_seeds_continue_and_disagreeing_checkpoints_are_refused(tmp_path):
+    config = tiny("dr")
+    Trainer(config, tmp_path / "full", progress=False, seeds=(0, 1)).run()
+    half = replace_nested(config, {"total_steps": 4 * 16 * 2})
+    Trainer(half, tmp_path / "split", progress=False, seeds=(0, 1)).run()
+    Trainer(config, tmp_path / "split", resume=True, progress=False, seeds=(0, 1)).run()
+    for seed in (0, 1):
+        assert_rows_close(rows_of(seed_dir(tmp_path / "split", seed)),
+                          rows_of(seed_dir(tmp_path / "full", seed)))
+    # Seed 1 moves on alone: the pair no longer agrees, and resuming them together says so.
+    longer = replace_nested(config, {"seed": 1, "total_steps": 4 * 16 * (UPDATES + 2)})
+    Trainer(longer, seed_dir(tmp_path / "split", 1), resume=True, progress=False).run()
+    with pytest.raises(CheckpointError, match="disagree"):
+        Trainer(config, tmp_path / "split", resume=True, progress=False, seeds=(0, 1))
+
+
+def test_parse_seeds():
+    assert parse_seeds("0:4") == (0, 1, 2, 3)
+    assert parse_seeds("2,7,9") == (2, 7, 9)
+    assert parse_seeds([4, 1]) == (4, 1)
+    for bad in ("a:b", "3:3", "1;2"):
+        with pytest.raises(ValueError, match="seeds"):
+            parse_seeds(bad)

@@ -1,0 +1,141 @@
+"""Sweeps: a spec expands to the cells it names, every cell trains its seeds under one folder
+with an index, a sweep started again finishes only what is missing, and bad specs are refused."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from zone.run.files import MetricsLog
+from zone.run.sweep import INDEX_NAME, cell_finished, load_spec, run_local
+from zone.run.train import seed_dir
+
+TINY = """
+preset = "cpu"
+seeds = "0:2"
+cells = [{algo = "dr", zone = ["none", "reject"]}]
+[overrides]
+total_steps = 256
+num_levels = 4
+"ppo.num_steps" = 16
+"maze.height" = 5
+"maze.width" = 5
+"maze.max_steps" = 12
+"dr.num_walls" = 3
+"student.lstm_size" = 8
+"eval.mazes" = ["TrivialMaze"]
+"eval.episodes" = 2
+"eval.every" = 2
+checkpoint_every = 2
+images_every = 2
+tensorboard = false
+"""
+
+
+def write(tmp_path, text, name="spec.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_spec_expands_to_cells(tmp_path):
+    spec = write(tmp_path, """
+preset = "cpu"
+seeds = [1, 4]
+cells = [{algo = "paired", zone = ["none", "reject+grad"]}, {algo = "grad-only"}]
+[overrides]
+total_steps = 1000
+[grid]
+"ppo.learning_rate" = [0.001, 0.0003]
+""")
+    cells = load_spec(spec)
+    assert [c.name for c in cells] == [
+        "paired__ppo.learning_rate=0.001", "paired__ppo.learning_rate=0.0003",
+        "paired+reject+grad__ppo.learning_rate=0.001", "paired+reject+grad__ppo.learning_rate=0.0003",
+        "grad-only__ppo.learning_rate=0.001", "grad-only__ppo.learning_rate=0.0003"]
+    for cell in cells:
+        assert cell.seeds == (1, 4)
+        assert cell.config.total_steps == 1000
+        assert cell.config.num_levels == 16          # from the cpu preset
+    assert cells[1].config.ppo.learning_rate == 0.0003 and cells[1].config.ppo.entropy_coef == 0.01
+    assert cells[3].config.zone == "reject+grad" and cells[4].config.algo == "grad-only"
+
+
+@pytest.mark.parametrize("text,message", [
+    ("preset = 'gpu'", "unknown preset"),
+    ("sead = 3", "unknown key"),
+    ("cells = [{algo = 'dr', zone = 'grad'}]", "does not apply"),
+    ("cells = [{algo = 'dr', lr = 1}]", "only algo and zone"),
+    ("[overrides]\nppo.learning_rat = 1", "no field"),
+    ("[grid]\nseed = 3", "non-empty list"),
+    ("seeds = 'x'", "seeds"),
+    ("cells = [{algo = 'dr'}, {algo = 'dr'}]", "repeat"),
+    ("preset = ", "cannot read"),
+])
+def test_bad_specs_stop_with_one_line(tmp_path, text, message):
+    with pytest.raises(ValueError, match=message) as err:
+        load_spec(write(tmp_path, text))
+    assert "\n" not in str(err.value)
+
+
+def test_sweep_runs_every_cell_and_resumes_only_what_is_missing(tmp_path):
+    cells = load_spec(write(tmp_path, TINY))
+    out = tmp_path / "out"
+    # Interrupted: the first cell finished, the second only half-way (its checkpoints are kept).
+    from zone.run.config import replace_nested
+    from zone.run.train import Trainer
+    first, second = cells
+    states = run_local(out, [first], progress=False)
+    assert states == {"dr": "done"}
+    half = replace_nested(second.config, {"total_steps": 128})
+    Trainer(half, out / second.name, progress=False, seeds=second.seeds).run()
+    assert not cell_finished(out, second)
+    finished_rows = {s: MetricsLog(seed_dir(out / first.name, s) / "metrics.jsonl").read() for s in first.seeds}
+    half_rows = {s: MetricsLog(seed_dir(out / second.name, s) / "metrics.jsonl").read() for s in second.seeds}
+    assert all(len(rows) == 2 for rows in half_rows.values())
+
+    result = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(tmp_path / "spec.toml"),
+                             "--out", str(out), "--no-progress"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "2 of 2 cells done" in result.stdout
+    index = json.loads((out / INDEX_NAME).read_text())
+    assert [(c["name"], c["state"], c["seeds"]) for c in index["cells"]] == [
+        ("dr", "done", [0, 1]), ("dr+reject", "done", [0, 1])]
+    for cell in cells:
+        for seed in cell.seeds:
+            rows = MetricsLog(seed_dir(out / cell.name, seed) / "metrics.jsonl").read()
+            assert [r["update"] for r in rows] == [1, 2, 3, 4]
+            assert (seed_dir(out / cell.name, seed) / "images" / "final_TrivialMaze.gif").exists()
+    # The finished cell was not run again: its metrics are byte for byte what they were.
+    for s in first.seeds:
+        assert MetricsLog(seed_dir(out / first.name, s) / "metrics.jsonl").read() == finished_rows[s]
+    # The half-done cell resumed: its first two updates are those it had before.
+    for s in second.seeds:
+        assert MetricsLog(seed_dir(out / second.name, s) / "metrics.jsonl").read()[:2] == half_rows[s]
+    dry = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(tmp_path / "spec.toml"),
+                          "--out", str(out), "--dry-run"], capture_output=True, text=True)
+    assert dry.returncode == 0 and dry.stdout.count("done") == 2
+
+
+def test_a_failing_cell_is_reported_and_the_others_run(tmp_path):
+    cells = load_spec(write(tmp_path, TINY))
+    out = tmp_path / "out"
+    # Block the first cell's run directory with a file: it cannot start.
+    out.mkdir()
+    (out / cells[0].name).write_text("not a directory")
+    states = run_local(out, cells, progress=False)
+    assert states == {"dr": "failed", "dr+reject": "done"}
+    index = json.loads((out / INDEX_NAME).read_text())
+    assert index["cells"][0]["state"] == "failed" and index["cells"][0]["error"]
+
+
+def test_experiment_specs_name_the_papers_five_variants():
+    root = Path(__file__).resolve().parents[1] / "experiments"
+    expected = ["paired", "paired+reject", "paired+grad", "paired+reject+grad", "grad-only"]
+    paper, cpu = load_spec(root / "paper.toml"), load_spec(root / "cpu.toml")
+    assert [c.name for c in paper] == expected == [c.name for c in cpu]
+    assert all(c.seeds == tuple(range(10)) and c.config.total_steps == 250_000_000
+               and c.config.num_levels == 32 and c.config.student.lstm_size == 256 for c in paper)
+    assert all(c.config.num_levels == 16 and c.config.paired.net.lstm_size == 64 for c in cpu)
