@@ -1,0 +1,1 @@
+"""The report: statistics over seeds, figures, and the HTML page."""

@@ -1,0 +1,128 @@
+"""The report: its statistics against hand-worked examples, and a page built from small real
+runs that a real browser (headless Chromium) opens with every image shown."""
+
+import json
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from zone.report import stats
+
+
+def test_bootstrap_interval_of_two_seeds_by_hand():
+    # Resampling [0, 1] gives means 0, 0.5, 1 with chances 1/4, 1/2, 1/4: the 95% interval
+    # reaches both ends, and the mean is 0.5.
+    mean, low, high = stats.bootstrap_ci([0.0, 1.0], samples=4000)
+    assert (mean, low, high) == (0.5, 0.0, 1.0)
+    # All seeds equal: no spread at all.
+    assert stats.bootstrap_ci([0.3, 0.3, 0.3]) == pytest.approx((0.3, 0.3, 0.3))
+    # Three seeds 0, 0, 1: the resampled mean is 0 with chance 8/27 (> 2.5%) and 1 with chance
+    # 1/27 (> 2.5%), so the interval is [0, 1].
+    assert stats.bootstrap_ci([0.0, 0.0, 1.0], samples=4000)[1:] == (0.0, 1.0)
+    # Ten seeds 0..9: the interval lies inside the range and around the mean 4.5.
+    mean, low, high = stats.bootstrap_ci(np.arange(10.0))
+    assert mean == 4.5 and 2.5 < low < 4.5 < high < 6.5
+
+
+def test_iqm_by_hand():
+    assert stats.iqm(np.arange(1.0, 9.0)) == 4.5            # mean of 3, 4, 5, 6
+    assert stats.iqm([[1.0, 100.0], [2.0, 3.0]]) == 2.5     # drops 1 and 100
+    assert stats.iqm([5.0, 5.0, 5.0]) == 5.0                # int(0.75) = 0 dropped
+
+
+def test_probability_of_improvement_by_hand():
+    x = np.array([[1.0, 0.5], [0.0, 0.5]])     # two seeds, two tasks
+    y = np.array([[0.5, 0.5], [0.5, 0.5]])
+    # task 0: pairs (1 > .5) twice, (0 < .5) twice -> 1/2; task 1: all ties -> 1/2.
+    assert stats.probability_of_improvement(x, y) == 0.5
+    assert stats.probability_of_improvement(x + 1, y) == 1.0
+    assert stats.probability_of_improvement(y, x + 1) == 0.0
+    value, low, high = stats.probability_of_improvement_ci(x + 1, y)
+    assert value == low == high == 1.0
+
+
+def test_stratified_bootstrap_keeps_tasks_apart():
+    # Task 0 is always 0 and task 1 always 1: resampling seeds within each task cannot mix
+    # them, so the mean over tasks is exactly 0.5 in every resample.
+    scores = np.array([[0.0, 1.0]] * 5)
+    assert stats.stratified_bootstrap_ci(scores, statistic=np.mean) == (0.5, 0.5, 0.5)
+
+
+SPEC = """
+preset = "cpu"
+seeds = "0:2"
+cells = [{algo = "paired", zone = ["none", "reject+grad"]}]
+[overrides]
+total_steps = 512
+num_levels = 4
+"ppo.num_steps" = 16
+"ppo.epochs" = 1
+"paired.ppo.epochs" = 1
+"maze.height" = 5
+"maze.width" = 5
+"maze.max_steps" = 12
+"paired.num_walls" = 3
+"paired.noise_dim" = 4
+"paired.net.conv_filters" = 4
+"paired.net.lstm_size" = 8
+"paired.net.head_size" = 8
+"student.lstm_size" = 8
+"eval.mazes" = ["TrivialMaze", "TrivialMaze2"]
+"eval.episodes" = 2
+"eval.every" = 4
+checkpoint_every = 8
+images_every = 4
+tensorboard = false
+"""
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    (root / "spec.toml").write_text(SPEC)
+    for command in (["sweep", str(root / "spec.toml"), "--out", str(root / "runs"), "--no-progress"],
+                    ["report", str(root / "runs"), "-o", str(root / "out")]):
+        done = subprocess.run([sys.executable, "-m", "zone.cli", *command], capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+    return root / "out"
+
+
+def test_report_holds_every_part(report):
+    page = (report / "index.html").read_text()
+    for figure in ("solve_rate", "zone", "walls"):
+        assert (report / "figures" / f"{figure}.png").stat().st_size > 1000
+        assert (report / "figures" / f"{figure}.svg").exists()
+    # Self-contained: every image is embedded, none is fetched from elsewhere.
+    sources = re.findall(r'<img src="([^"]+)"', page)
+    assert sources and all(s.startswith("data:image/") for s in sources)
+    assert sum(s.startswith("data:image/gif") for s in sources) == 2 * 2   # 2 variants x 2 mazes
+    for text in ("Final held-out solve rate", "IQM", "over paired", "paired+reject+grad", "commit"):
+        assert text in page
+    # Every run's config is on the page.
+    assert page.count("<summary>config</summary>") == 4
+
+
+def chromium():
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(chromium() is None, reason="needs Chromium (.ci/run installs it)")
+def test_report_opens_in_chromium_with_every_image_shown(report, tmp_path):
+    page = report / "index.html"
+    done = subprocess.run([chromium(), "--headless", "--no-sandbox", "--disable-gpu",
+                           "--virtual-time-budget=10000", "--dump-dom", page.as_uri()],
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    total = re.search(r'data-images="(\d+)"', done.stdout)
+    loaded = re.search(r'data-images-loaded="(\d+)"', done.stdout)
+    assert total and loaded, "the page's image check did not run"
+    assert int(total.group(1)) == page.read_text().count("<img ") > 0
+    assert loaded.group(1) == total.group(1)
+    shot = tmp_path / "report.png"
+    subprocess.run([chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1200,2400",
+                    f"--screenshot={shot}", page.as_uri()], capture_output=True, timeout=120, check=True)
+    assert shot.stat().st_size > 10_000
