@@ -1,7 +1,6 @@
 """The report: its statistics against hand-worked examples, and a page built from small real
 runs that a real browser (headless Chromium) opens with every image shown."""
 
-import json
 import re
 import shutil
 import subprocess

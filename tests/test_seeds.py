@@ -93,3 +93,17 @@ def test_parse_seeds():
     for bad in ("a:b", "3:3", "1;2"):
         with pytest.raises(ValueError, match="seeds"):
             parse_seeds(bad)
+
+
+def test_wandb_offline_logs_every_seed_without_a_network(tmp_path, monkeypatch):
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    config = replace_nested(tiny("dr"), {"wandb": True})
+    Trainer(config, tmp_path / "run", progress=False, seeds=(0, 1)).run()
+    for seed in (0, 1):
+        runs = list((seed_dir(tmp_path / "run", seed) / "wandb").glob("offline-run-*"))
+        assert len(runs) == 1
+        logged = list(runs[0].glob("*.wandb"))
+        assert logged and logged[0].stat().st_size > 0
+        # metrics.jsonl is written whatever else is on.
+        assert len(MetricsLog(seed_dir(tmp_path / "run", seed) / "metrics.jsonl").read()) == UPDATES

@@ -2,6 +2,7 @@
 with an index, a sweep started again finishes only what is missing, and bad specs are refused."""
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -139,3 +140,59 @@ def test_experiment_specs_name_the_papers_five_variants():
     assert all(c.seeds == tuple(range(10)) and c.config.total_steps == 250_000_000
                and c.config.num_levels == 32 and c.config.student.lstm_size == 256 for c in paper)
     assert all(c.config.num_levels == 16 and c.config.paired.net.lstm_size == 64 for c in cpu)
+
+
+@pytest.fixture
+def ray_cluster(tmp_path, monkeypatch):
+    """A local Ray instance, started as a researcher starts a cluster's head (with a token:
+    Ray refuses clusters without authentication), its address and token for the driver."""
+    import secrets
+    import tempfile
+
+    # Ray's socket paths must stay under 107 bytes: a short temp folder, not pytest's.
+    temp = Path(tempfile.mkdtemp(prefix="zray"))
+    monkeypatch.setenv("RAY_AUTH_TOKEN", secrets.token_hex(32))
+    ray_cli = Path(sys.executable).with_name("ray")
+    command = [str(ray_cli)] if ray_cli.exists() else [sys.executable, "-m", "ray.scripts.scripts"]
+    port = "6391"
+    started = subprocess.run([*command, "start", "--head", f"--port={port}", "--num-cpus=2",
+                              "--include-dashboard=false", "--disable-usage-stats",
+                              f"--temp-dir={temp}"], capture_output=True, text=True,
+                             timeout=120)
+    assert started.returncode == 0, started.stderr[-2000:]
+    yield f"127.0.0.1:{port}"
+    subprocess.run([*command, "stop", "--force"], capture_output=True, timeout=120)
+    shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_ray_backend_runs_cells_reports_failures_and_finishes_only_what_is_missing(tmp_path, ray_cluster):
+    spec = write(tmp_path, TINY)
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "dr").write_text("blocks the first cell")          # this cell fails on every try
+    sweep = [sys.executable, "-m", "zone.cli", "sweep", str(spec), "--out", str(out),
+             "--backend", "ray", "--address", ray_cluster, "--retries", "1"]
+    first = subprocess.run(sweep, capture_output=True, text=True, timeout=900)
+    assert first.returncode == 1, first.stderr[-2000:]
+    assert "1 of 2 cells done" in first.stdout and "failed: dr" in first.stdout
+    index = json.loads((out / INDEX_NAME).read_text())
+    assert [(c["name"], c["state"]) for c in index["cells"]] == [("dr", "failed"), ("dr+reject", "done")]
+    assert index["cells"][0]["error"]
+    for seed in (0, 1):
+        rows = MetricsLog(seed_dir(out / "dr+reject", seed) / "metrics.jsonl").read()
+        assert [r["update"] for r in rows] == [1, 2, 3, 4]
+    done_rows = MetricsLog(seed_dir(out / "dr+reject", 0) / "metrics.jsonl").read()
+
+    # Mend the failure and run again: only the failed cell runs.
+    (out / "dr").unlink()
+    second = subprocess.run(sweep, capture_output=True, text=True, timeout=900)
+    assert second.returncode == 0, second.stderr[-2000:]
+    assert "2 of 2 cells done" in second.stdout
+    assert MetricsLog(seed_dir(out / "dr+reject", 0) / "metrics.jsonl").read() == done_rows
+    assert len(MetricsLog(seed_dir(out / "dr", 1) / "metrics.jsonl").read()) == 4
+
+
+def test_ray_backend_needs_an_address(tmp_path):
+    done = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(write(tmp_path, TINY)),
+                           "--backend", "ray"], capture_output=True, text=True)
+    assert done.returncode == 2 and "--address" in done.stderr

@@ -73,8 +73,13 @@ class Sweep:
     spec: tyro.conf.Positional[Path]
     out: Path = Path("runs/sweep")
     """output folder: index.json and one folder per cell (seed_<n> run directories inside)"""
-    backend: Literal["local"] = "local"
-    """local: the cells one after another on this machine, seeds vmapped inside each"""
+    backend: Literal["local", "ray"] = "local"
+    """local: the cells one after another on this machine, seeds vmapped inside each; ray: each
+    cell a task on the Ray cluster at --address (the output folder must be shared)"""
+    address: Optional[str] = None
+    """the Ray cluster's address (host:port of its head), for --backend ray"""
+    retries: int = 2
+    """Ray: times a failed cell is retried before it is reported"""
     progress: bool = True
     dry_run: bool = False
     """list the cells and whether each is finished, and stop"""
@@ -210,8 +215,14 @@ def _sweep(argv: list[str]) -> int:
             state = "done" if cell_finished(args.out, cell) else "to run"
             print(f"{cell.name:40s} seeds {','.join(map(str, cell.seeds))}  {state}")
         return 0
-    enable_compilation_cache()
-    states = run_local(args.out, cells, progress=args.progress)
+    if args.backend == "ray":
+        if not args.address:
+            return _fail("--backend ray needs --address HOST:PORT of a running Ray cluster")
+        from zone.run.sweep import run_ray
+        states = run_ray(args.out, cells, args.address, retries=args.retries)
+    else:
+        enable_compilation_cache()
+        states = run_local(args.out, cells, progress=args.progress)
     failed = [name for name, state in states.items() if state != "done"]
     print(f"{len(states) - len(failed)} of {len(states)} cells done in {args.out}"
           + (f"; failed: {', '.join(failed)} (see {args.out}/index.json; run again to retry)"

@@ -93,6 +93,10 @@ class TrainConfig:
     images_every: int = 500
     """updates between saved images of training levels"""
     tensorboard: bool = True
+    wandb: bool = False
+    """also log to Weights & Biases (WANDB_MODE=offline logs to the run directory without a
+    network; needs the wandb extra: pip install -e ".[wandb]")"""
+    wandb_project: str = "zone"
 
     def __post_init__(self):
         allowed = ZONE_CHOICES.get(self.algo)

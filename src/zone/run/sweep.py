@@ -14,6 +14,11 @@ A spec is a TOML file:
     [grid]                            # each key a list: one cell per combination
     "ppo.learning_rate" = [1e-4, 3e-4]
 
+Backends: ``run_local`` trains the cells one after another on this machine; ``run_ray`` makes
+each unfinished cell a Ray task on an existing cluster (every node must see the output folder,
+e.g. on a shared filesystem, and have ``zone`` installed), retries a failed task, and reports
+the cells that still fail in the index.
+
 The output folder holds ``index.json`` (every cell: name, variant, overrides, seeds, state)
 and one folder per cell with a run directory per seed (``<cell>/seed_<n>``). A sweep started
 again skips the cells already finished and resumes the unfinished ones from their checkpoints,
@@ -171,3 +176,47 @@ def run_local(out: Path, cells: list[Cell], progress: bool = True) -> dict[str, 
             traceback.print_exc()
         write_index(out, cells, states, errors)
     return states
+
+
+def _cell_task(out: str, cell: Cell) -> str:
+    """A Ray task's body: one cell on whichever node runs it."""
+    from zone import enable_compilation_cache
+
+    enable_compilation_cache()
+    return run_cell(Path(out), cell)
+
+
+def run_ray(out: Path, cells: list[Cell], address: str, retries: int = 2,
+            cpus_per_cell: float = 1) -> dict[str, str]:
+    """Runs every unfinished cell as a Ray task on the cluster at ``address``; a task that fails
+    is retried ``retries`` times, then reported as failed. Results land in ``out``, which the
+    driver and every node must share."""
+    import ray
+
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    states = {c.name: ("done" if cell_finished(out, c) else "pending") for c in cells}
+    errors: dict[str, str] = {}
+    write_index(out, cells, states, errors)
+    ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
+    try:
+        task = ray.remote(num_cpus=cpus_per_cell, max_retries=retries,
+                          retry_exceptions=True)(_cell_task)
+        pending = {task.remote(str(out), cell): cell for cell in cells if states[cell.name] != "done"}
+        for cell in pending.values():
+            states[cell.name] = "running"
+        write_index(out, cells, states, errors)
+        while pending:
+            (ref,), _ = ray.wait(list(pending), num_returns=1)
+            cell = pending.pop(ref)
+            try:
+                states[cell.name] = ray.get(ref)
+            except Exception as err:  # reported in the index; the other cells go on
+                states[cell.name] = "failed"
+                cause = getattr(err, "cause", None) or err
+                errors[cell.name] = f"{type(cause).__name__}: {cause}".splitlines()[0]
+            write_index(out, cells, states, errors)
+    finally:
+        ray.shutdown()
+    return states
+

@@ -36,7 +36,7 @@ from zone import zpd
 from zone.zpd import RejectConfig
 
 # Config fields a resumed run may change without changing what it computes up to that point.
-RESUMABLE_CHANGES = ("total_steps", "tensorboard")
+RESUMABLE_CHANGES = ("total_steps", "tensorboard", "wandb", "wandb_project")
 EVAL_STREAM, GIF_STREAM = 1, 2
 TIMING_FIELDS = ("sps", "time")
 
@@ -94,6 +94,7 @@ class _SeedRun:
         self.config, self.run_dir = config, Path(run_dir)
         self.log = MetricsLog(self.run_dir / METRICS_NAME)
         self.writer = None
+        self.wandb = None
 
     def start(self, fresh: CurriculumState, resume: bool) -> tuple[CurriculumState, int]:
         """The state to continue from (a checkpoint's, or ``fresh``) and its update count."""
@@ -115,10 +116,21 @@ class _SeedRun:
                      json.dumps(run_info(self.config.variant), indent=2).encode())
         return fresh, 0
 
-    def open_tensorboard(self, start_step: int) -> None:
+    def open_loggers(self, start_step: int) -> None:
+        """tensorboard (``tb/``) and, with ``--wandb``, a W&B run that a resumed run continues."""
         if self.config.tensorboard:
             from tensorboardX import SummaryWriter
             self.writer = SummaryWriter(str(self.run_dir / "tb"), purge_step=start_step or None)
+        if self.config.wandb:
+            import hashlib
+
+            import wandb
+
+            run_id = hashlib.sha256(str(self.run_dir.resolve()).encode()).hexdigest()[:16]
+            self.wandb = wandb.init(
+                project=self.config.wandb_project, id=run_id, resume="allow", dir=str(self.run_dir),
+                name=f"{self.config.variant}-seed{self.config.seed}", group=self.config.variant,
+                config=config_lib.to_dict(self.config), reinit="create_new")
 
     def write(self, rows: list[dict]) -> None:
         self.log.append(rows)
@@ -128,10 +140,15 @@ class _SeedRun:
                     if k != "update" and v is not None and np.isfinite(v):
                         self.writer.add_scalar(k, v, row["env_steps"])
             self.writer.flush()
+        if self.wandb is not None:
+            for row in rows:
+                self.wandb.log({k: v for k, v in row.items() if v is not None}, step=row["update"])
 
     def close(self) -> None:
         if self.writer is not None:
             self.writer.close()
+        if self.wandb is not None:
+            self.wandb.finish()
 
 
 class Trainer:
@@ -195,7 +212,7 @@ class Trainer:
         checkpoint_chunks = _every_chunks(config.checkpoint_every, self.chunk)
         image_chunks = _every_chunks(config.images_every, self.chunk)
         for run in self.runs:
-            run.open_tensorboard(self.start_update * steps_per_update)
+            run.open_loggers(self.start_update * steps_per_update)
         last_eval: list[dict] = [{} for _ in self.runs]
         update = self.start_update
         with _Progress(self.progress, self.num_updates * steps_per_update * len(self.runs),
