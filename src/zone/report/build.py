@@ -87,6 +87,14 @@ def group_runs(runs: list[Run]) -> list[Group]:
     return list(groups.values())
 
 
+def common_mazes(groups: list[Group]) -> list[str]:
+    """The held-out mazes every group was evaluated on, in the first group's order."""
+    mazes = [m for m in groups[0].mazes if all(m in g.mazes for g in groups)]
+    if not mazes:
+        raise ValueError("the runs share no evaluation maze: report them separately")
+    return mazes
+
+
 def base_of(group: Group, names: list[str]) -> str | None:
     """The base algorithm a variant improves on: paired for paired+..., and for grad-only; dr
     for dr+...; None when that base is not in the report."""
@@ -125,9 +133,9 @@ def seed_band(group: Group, key: str, smooth: int = 1):
 
 
 def final_scores(group: Group, maze: str) -> np.ndarray:
-    """Each seed's last held-out solve rate on ``maze``."""
-    key = f"eval/{maze}/solve_rate"
-    return np.array([series(run, key)[1][-1] for run in group.runs if len(series(run, key)[1])])
+    """Each seed's last held-out solve rate on ``maze`` (seeds never evaluated are left out)."""
+    finals = [series(run, f"eval/{maze}/solve_rate")[1] for run in group.runs]
+    return np.array([values[-1] for values in finals if len(values)])
 
 
 # -- figures ------------------------------------------------------------------------------------
@@ -162,7 +170,7 @@ def make_figures(groups: list[Group], out: Path) -> dict[str, Path]:
 
     (out / "figures").mkdir(parents=True, exist_ok=True)
     figures = {}
-    mazes = groups[0].mazes
+    mazes = common_mazes(groups)
     cols = min(3, len(mazes))
     rows = -(-len(mazes) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False,
@@ -227,7 +235,7 @@ def build_report(dirs: list[Path], out: Path) -> Path:
     groups = group_runs(find_runs(dirs))
     figures = make_figures(groups, out)
     names = [g.name for g in groups]
-    mazes = groups[0].mazes
+    mazes = common_mazes(groups)
     parts = [f"<h1>zone report</h1><p>{len(groups)} variants, "
              f"{sum(len(g.runs) for g in groups)} runs. Intervals are 95% percentile bootstrap "
              f"intervals over seeds; aggregates follow Agarwal et al. (2021) as the rliable "
@@ -250,12 +258,16 @@ def build_report(dirs: list[Path], out: Path) -> Path:
                  "<th>P(improvement over base)</th></tr>"]
     for group in groups:
         scores = np.stack([final_scores(group, m) for m in mazes], axis=1)
+        if scores.size == 0:
+            aggregate.append(f"<tr><td>{html.escape(group.name)}</td><td>not evaluated yet</td><td>-</td></tr>")
+            continue
         row = f"<tr><td>{html.escape(group.name)}</td><td>{_interval(*stats.stratified_bootstrap_ci(scores))}</td>"
         base = base_of(group, names)
-        if base is None:
+        base_scores = (np.stack([final_scores(groups[names.index(base)], m) for m in mazes], axis=1)
+                       if base is not None else np.zeros((0, len(mazes))))
+        if base_scores.size == 0:
             row += "<td>-</td>"
         else:
-            base_scores = np.stack([final_scores(groups[names.index(base)], m) for m in mazes], axis=1)
             row += (f"<td>{_interval(*stats.probability_of_improvement_ci(scores, base_scores))} "
                     f"over {html.escape(base)}</td>")
         aggregate.append(row + "</tr>")
