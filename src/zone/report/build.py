@@ -278,7 +278,8 @@ def build_report(dirs: list[Path], out: Path) -> Path:
         images = sorted((group.runs[0].path / "images").glob("levels_*.png"))
         chosen = images if len(images) <= 3 else [images[0], images[len(images) // 2], images[-1]]
         parts.append(f"<h3>{html.escape(group.name)} (seed {group.runs[0].seed})</h3>" + "".join(
-            f"<figure>{_img(p, p.stem)}<figcaption>update {int(p.stem.split('_')[1])}</figcaption></figure>"
+            f"<figure class='levels'>{_img(p, p.stem)}<figcaption>update {int(p.stem.split('_')[1])}"
+            f"</figcaption></figure>"
             for p in chosen))
 
     parts.append("<h2>The final student on each held-out maze</h2>")
@@ -306,7 +307,7 @@ def build_report(dirs: list[Path], out: Path) -> Path:
             "body{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em}"
             "table{border-collapse:collapse;margin:1em 0}td,th{border:1px solid #ccc;padding:4px 8px;"
             "font-size:13px}figure{display:inline-block;margin:4px;vertical-align:top}"
-            "figure.gif img{image-rendering:pixelated}pre{font-size:11px}</style></head><body>"
+            "figure.levels{width:32%}figure.gif img{image-rendering:pixelated}pre{font-size:11px}</style></head><body>"
             + "\n".join(parts) + IMAGE_CHECK + "</body></html>")
     path = out / "index.html"
     write_atomic(path, page.encode())
