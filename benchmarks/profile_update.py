@@ -30,7 +30,7 @@ def main():
     batch = ppo.make_batch(trajectory, end, config.ppo)
     loss = lambda p: ppo.loss(p, student.apply_fn, batch, config.ppo)[0]
     gates = jax.random.normal(jax.random.PRNGKey(3), (t, k, 4 * h))
-    w_hh = student.params["params"]["lstm_hh"]
+    w_hh = student.params["params"]["core"]["lstm_hh"]
     carry = LSTMCarry.zeros(k, h)
     recurrence = lambda g, w: lstm_recurrence(g, w, trajectory.resets, carry)[0]
     inputs = jax.random.normal(jax.random.PRNGKey(4), (t * k, 149))
