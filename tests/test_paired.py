@@ -328,9 +328,12 @@ def test_variant_end_to_end(algo, zone, tmp_path):
             assert 0.0 <= row["zone/rejection_rate"] <= 1.0
         else:
             assert "zone/rejection_rate" not in row
-        mean, top, batch = row["zone/grad_norm_mean"], row["zone/grad_norm_max"], row["zone/batch_grad_norm"]
-        assert all(np.isfinite(v) and v > 0 for v in (mean, top, batch))
-        assert top >= mean * (1 - 1e-6)
+        if paired:   # computed by default for a learning teacher (DR: only with --grad.log-norms on)
+            mean, top, batch = row["zone/grad_norm_mean"], row["zone/grad_norm_max"], row["zone/batch_grad_norm"]
+            assert all(np.isfinite(v) and v > 0 for v in (mean, top, batch))
+            assert top >= mean * (1 - 1e-6)
+        else:
+            assert "zone/grad_norm_mean" not in row
         assert 0.0 <= row["teacher/wall_fraction"] <= 1.0
         assert 0.0 <= row["teacher/solvable_fraction"] <= 1.0
         assert 0.0 <= row["student/return"] <= 1.0               # every level ends an episode

@@ -33,10 +33,10 @@ from zone.run.config import TrainConfig, preset, replace_nested
 from zone.run.train import build_curriculum
 
 # DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics.
-DR_BENCHMARK = replace_nested(TrainConfig(), {"grad": {"log_norms": False}})
+DR_BENCHMARK = replace_nested(TrainConfig(), {"grad": {"log_norms": "off"}})
 # The PAIRED variants ``zone bench`` times, as config overrides of the paper configuration.
 PAIRED_BENCHMARKS = {
-    "paired": {"algo": "paired", "zone": "none", "grad": {"log_norms": False}},
+    "paired": {"algo": "paired", "zone": "none", "grad": {"log_norms": "off"}},
     "paired+reject+grad": {"algo": "paired", "zone": "reject+grad"},
 }
 
@@ -145,7 +145,7 @@ def update_flops(config: TrainConfig) -> float:
         teacher_steps = config.num_levels * (config.paired.num_walls + 2)
         total = (2 * per_student + teacher_steps * teacher_flops_per_step(config)
                  * (1 + 3 * config.paired.ppo.epochs))
-    if config.uses_grad or config.grad.log_norms:
+    if config.logs_grad_norms:
         total += student_steps * student_flops_per_transition(config) * 3
     return total
 

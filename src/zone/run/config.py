@@ -54,11 +54,13 @@ class EvalConfig:
 class GradConfig:
     """GRAD: how the teacher's reward combines with the protagonist's per-task gradient norm g:
     ``add`` is regret + weight * g (sparse rewards, the maze), ``multiply`` is regret * g (dense
-    rewards). ``log_norms`` computes the norms for the diagnostics in every variant."""
+    rewards). ``log_norms`` computes the norms for the diagnostics where GRAD does not need them:
+    ``auto`` does for a learning teacher (PAIRED, GRAD-only: about 3% of an update) and not for
+    DR (about 30% of its update, measured at the paper configuration)."""
 
     mode: Literal["add", "multiply"] = "add"
     weight: float = 1.0
-    log_norms: bool = True
+    log_norms: Literal["auto", "on", "off"] = "auto"
 
 
 @dataclass(frozen=True)
@@ -120,6 +122,13 @@ class TrainConfig:
     @property
     def uses_grad(self) -> bool:
         return "grad" in self.zone or self.algo == "grad-only"
+
+    @property
+    def logs_grad_norms(self) -> bool:
+        """Whether the per-task gradient norms are computed (and logged) in this run."""
+        if self.uses_grad or self.grad.log_norms == "on":
+            return True
+        return self.grad.log_norms == "auto" and self.algo != "dr"
 
 
 PRESETS: dict[str, dict] = {

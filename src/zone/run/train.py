@@ -49,7 +49,7 @@ def build_curriculum(config: TrainConfig) -> Curriculum:
     teacher = (PAIREDTeacher(maze.height, maze.width, config.paired) if paired
                else DomainRandomisation(maze.height, maze.width, config.dr))
     reject = config.reject
-    settings = ZoneSettings(grad_norms=config.grad.log_norms, grad_weight=config.grad.weight)
+    settings = ZoneSettings(grad_norms=config.logs_grad_norms, grad_weight=config.grad.weight)
     if config.uses_reject:
         criterion = reject.criterion if reject.criterion != "auto" else ("regret" if paired else "return")
         if criterion == "regret" and not paired:
