@@ -169,7 +169,8 @@ def paired_parts():
         """update(state, mask): one PAIRED update whose REJECT criterion accepts ``mask``, with
         GRAD adding GRAD_WEIGHT * g to the regret; one compilation serves every mask."""
         def update(state, mask):
-            zone = ZoneSettings(criterion=lambda scores: mask, filter_antagonist=filter_antagonist,
+            zone = ZoneSettings(criterion=lambda scores: mask, reject=True,
+                                filter_antagonist=filter_antagonist,
                                 filter_teacher=filter_teacher, grad_mode="add",
                                 grad_weight=GRAD_WEIGHT)
             return Curriculum(base.env, teacher, base.net, config.ppo, K, antagonist=True,
@@ -219,6 +220,12 @@ def test_reject_filters_antagonist_and_teacher_when_asked(paired_parts):
     new, metrics, _ = filtered(state, MASKS["none"])
     assert float(metrics["zone/student_trained"]) == 0.0
     assert leaves_equal(new.students, state.students)            # neither student trains
+    # Algorithm 1 gives the teacher the filtered batch: with nothing accepted it has none, and
+    # its update is skipped too, with no statistics logged for it.
+    assert float(metrics["zone/teacher_trained"]) == 0.0
+    assert leaves_equal(new.teacher, state.teacher)
+    assert all(np.isnan(np.asarray(v, float)).all() for name, v in metrics.items()
+               if name.startswith("teacher/ppo/"))
 
     # Only task 0 accepted: the refill is [0, 0, 0, 0], for the antagonist and the teacher too.
     new, metrics, _ = filtered(state, MASKS["only_0"])
@@ -313,7 +320,8 @@ UPDATES = 2
 def test_variant_end_to_end(algo, zone, tmp_path):
     config = replace_nested(TrainConfig(), {
         "algo": algo, "zone": zone, "total_steps": K * 16 * UPDATES, "num_levels": K,
-        "maze": {"height": 5, "width": 5, "max_steps": 12}, "dr": {"num_walls": 3},
+        "maze": {"height": 5, "width": 5, "max_steps": 12},
+        "dr": {"num_walls": 3, "new_level_per_episode": zone == "none"},
         "student": {"lstm_size": 16}, "ppo": {"num_steps": 16, "epochs": 1},
         "paired": {**SMALL_TEACHER, "ppo": {"epochs": 1}},
         "eval": {"mazes": ("TrivialMaze",), "episodes": 2, "every": UPDATES},
@@ -324,7 +332,8 @@ def test_variant_end_to_end(algo, zone, tmp_path):
     assert [row["update"] for row in rows] == list(range(1, UPDATES + 1))
     paired = algo != "dr"
     for row in rows:
-        if "reject" in zone:
+        # The criterion's rejection rate, REJECT or not; DR with a new level per episode has none.
+        if paired or zone != "none":
             assert 0.0 <= row["zone/rejection_rate"] <= 1.0
         else:
             assert "zone/rejection_rate" not in row
@@ -340,7 +349,13 @@ def test_variant_end_to_end(algo, zone, tmp_path):
         if paired:
             assert row["teacher/regret"] >= 0.0
             assert 0.0 <= row["antagonist/return"] <= 1.0
-            # What the teacher was paid (its own metric: the mean reward it trained on).
+            # What the teacher was paid (its own metric: the mean reward it trained on). With
+            # REJECT it trains on the accepted tasks only (Algorithm 1), each paid more than 0,
+            # and not at all when none is accepted.
+            if "reject" in zone:
+                assert ("teacher/reward" in row) == (row["zone/teacher_trained"] == 1.0)
+                assert row.get("teacher/reward", 1.0) > 0.0
+                continue
             if algo == "grad-only":
                 expected = mean
             elif "grad" in zone:
@@ -363,7 +378,8 @@ def test_config_wires_students_teacher_and_zone(algo, zone):
     from zone.teachers.dr import DomainRandomisation
     config = replace_nested(TrainConfig(), {"algo": algo, "zone": zone, "grad": {"weight": 0.25},
                                             "maze": {"height": 5, "width": 5},
-                                            "paired": {"num_walls": 3}, "dr": {"num_walls": 3}})
+                                            "paired": {"num_walls": 3},
+                                            "dr": {"num_walls": 3, "new_level_per_episode": False}})
     curriculum = build_curriculum(config)
     paired = algo != "dr"
     assert curriculum.num_students == (2 if paired else 1)
@@ -371,15 +387,15 @@ def test_config_wires_students_teacher_and_zone(algo, zone):
     expected_mode = {"grad-only": "grad_only"}.get(algo, "add" if "grad" in zone else None)
     assert curriculum.zone.grad_mode == expected_mode
     assert curriculum.zone.grad_weight == 0.25
-    if "reject" not in zone:
-        assert curriculum.zone.criterion is None
-        return
+    assert curriculum.zone.reject == ("reject" in zone)
+    # The criterion is there with or without REJECT (its rejection rate is logged).
     means = jnp.array([0.5, 0.05, 0.95, 0.1])
-    stats = EpisodeStats(jnp.ones(4), means, means, jnp.zeros(4))
+    success = jnp.array([0.5, 0.05, 1.0, 0.1])
+    stats = EpisodeStats(jnp.ones(4), means, means, success)
     scores = TaskScores(protagonist=stats, antagonist=stats if paired else None,
                         regret=jnp.array([0.0, 0.2, -0.1, 0.3]))
     accept = np.asarray(curriculum.zone.criterion(scores))
-    # PAIRED's criterion is regret > 0; DR's is the protagonist's return in [0.1, 0.9].
+    # PAIRED's criterion is regret > 0; DR's is the protagonist's success rate in [0.1, 0.9].
     expected = [False, True, False, True] if paired else [True, False, False, True]
     np.testing.assert_array_equal(accept, expected)
 
@@ -410,6 +426,7 @@ def test_unknown_algo_is_refused():
     ("grad-only", "none", "grad-only", False, True),
 ])
 def test_variant_names(algo, zone, variant, reject, grad):
-    config = TrainConfig(algo=algo, zone=zone)
+    from zone.teachers.dr import DRConfig
+    config = TrainConfig(algo=algo, zone=zone, dr=DRConfig(new_level_per_episode=False))
     assert config.variant == variant
     assert config.uses_reject == reject and config.uses_grad == grad

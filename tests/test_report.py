@@ -125,3 +125,35 @@ def test_report_opens_in_chromium_with_every_image_shown(report, tmp_path):
     subprocess.run([chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--window-size=1200,2400",
                     f"--screenshot={shot}", page.as_uri()], capture_output=True, timeout=120, check=True)
     assert shot.stat().st_size > 10_000
+
+
+def test_each_variant_keeps_one_colour_and_the_rejection_panel_has_every_variant(tmp_path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from zone.report.build import Group, Run, _band_plot, group_colours
+
+    def run(variant, seed, with_rejection):
+        algo, _, zone = variant.partition("+")
+        rows = [{"env_steps": 10 * (u + 1), "eval/Maze/solve_rate": 0.1 * u,
+                 **({"zone/rejection_rate": 0.5} if with_rejection else {})} for u in range(3)]
+        return Run(tmp_path, {"algo": algo, "zone": zone or "none", "seed": seed},
+                   {"variant": variant}, rows)
+
+    variants = ["paired+reject+grad", "paired", "paired+grad", "paired+reject", "grad-only"]
+    groups = [Group(v, [run(v, s, True) for s in range(2)]) for v in variants]
+    colours = group_colours(groups)
+    assert colours["paired"] == "black" and colours["paired+reject"] == "tab:red"
+    assert colours["paired+grad"] == "tab:blue" and colours["paired+reject+grad"] == "tab:purple"
+    fig, (solve, reject) = plt.subplots(1, 2)
+    _band_plot(solve, groups, "eval/Maze/solve_rate", colours)
+    _band_plot(reject, groups, "zone/rejection_rate", colours)
+    solve_lines = {line.get_label(): line.get_color() for line in solve.lines}
+    reject_lines = {line.get_label(): line.get_color() for line in reject.lines}
+    assert len(reject_lines) == len(variants)          # plain PAIRED's rate is there too
+    assert solve_lines == reject_lines
+    plt.close(fig)
+    # Two bases in one report: the default cycle, still one colour per group everywhere.
+    mixed = groups + [Group("dr", [run("dr", 0, False)])]
+    assert len(set(group_colours(mixed).values())) == len(mixed)

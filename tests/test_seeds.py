@@ -16,7 +16,9 @@ UPDATES = 4
 def tiny(algo: str, zone: str = "none") -> TrainConfig:
     return replace_nested(TrainConfig(), {
         "algo": algo, "zone": zone, "total_steps": 4 * 16 * UPDATES, "num_levels": 4,
-        "maze": {"height": 5, "width": 5, "max_steps": 12}, "dr": {"num_walls": 3},
+        "maze": {"height": 5, "width": 5, "max_steps": 12},
+        # DR+REJECT scores a level by its replays: one level per rollout (dcd's DR).
+        "dr": {"num_walls": 3, "new_level_per_episode": zone == "none"},
         "paired": {"num_walls": 3, "noise_dim": 4, "net": {"conv_filters": 4, "lstm_size": 8, "head_size": 8}},
         "student": {"lstm_size": 16}, "ppo": {"num_steps": 16},
         "eval": {"mazes": ("TrivialMaze",), "episodes": 4, "every": 2},
@@ -49,7 +51,8 @@ def test_each_seed_matches_the_seed_run_alone(tmp_path, algo, zone):
     assert_rows_close(together, rows_of(tmp_path / "alone"))
     # The other seed really is another run (or the check above proves nothing).
     other = rows_of(seed_dir(tmp_path / "together", 3))
-    assert any(abs(a["ppo/loss"] - b["ppo/loss"]) > 1e-4 for a, b in zip(other, together))
+    assert any(abs(a[k] - b[k]) > 1e-4 for a, b in zip(other, together)
+               for k in a.keys() & b.keys() if k not in ("update", "env_steps"))
 
 
 def test_each_seed_directory_is_a_single_seed_run(tmp_path):

@@ -25,6 +25,7 @@ num_levels = 4
 "maze.width" = 5
 "maze.max_steps" = 12
 "dr.num_walls" = 3
+"dr.new_level_per_episode" = false
 "student.lstm_size" = 8
 "eval.mazes" = ["TrivialMaze"]
 "eval.episodes" = 2

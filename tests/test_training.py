@@ -60,8 +60,12 @@ def test_same_seed_same_metrics(reference_run, tmp_path):
 
 def test_run_directory_layout(reference_run):
     rows = MetricsLog(reference_run / "metrics.jsonl").read()
-    for key in ("update", "env_steps", "sps", "student/return", "student/solve_rate"):
+    for key in ("update", "env_steps", "sps", "student/episodes"):
         assert key in rows[0]
+    # A return is logged where an episode finished, and left out where none did.
+    assert any("student/return" in r for r in rows)
+    for r in rows:
+        assert ("student/return" in r) == ("student/solve_rate" in r) == (r["student/episodes"] > 0)
     assert [r["update"] for r in rows] == list(range(1, 201))
     assert rows[-1]["env_steps"] == 200 * 4 * 16
     evals = [r for r in rows if "eval/TrivialMaze/solve_rate" in r]

@@ -43,7 +43,7 @@ def test_reject_moves_whole_tasks_along_any_axis():
 
 def test_criteria():
     np.testing.assert_array_equal(zpd.positive_regret(jnp.array([0.0, 0.2, -0.1])), [False, True, False])
-    np.testing.assert_array_equal(zpd.return_in_range(jnp.array([0.05, 0.1, 0.5, 0.9, 0.95]), 0.1, 0.9),
+    np.testing.assert_array_equal(zpd.in_range(jnp.array([0.05, 0.1, 0.5, 0.9, 0.95]), 0.1, 0.9),
                                   [False, True, True, True, False])
 
 
@@ -93,7 +93,7 @@ def _small_curriculum(**kwargs):
 @pytest.mark.parametrize("train_anyway", [False, True])
 def test_all_rejected_skips_the_student_update_unless_asked(train_anyway):
     curriculum = _small_curriculum(criterion=lambda scores: jnp.zeros_like(scores.protagonist.mean_return, bool),
-                                   train_when_all_rejected=train_anyway)
+                                   reject=True, train_when_all_rejected=train_anyway)
     state = curriculum.init(jax.random.PRNGKey(0))
     new, metrics, _ = jax.jit(curriculum.update)(state)
     before, after = jax.tree_util.tree_leaves(state.protagonist.params), jax.tree_util.tree_leaves(new.protagonist.params)
@@ -101,13 +101,17 @@ def test_all_rejected_skips_the_student_update_unless_asked(train_anyway):
     assert float(metrics["zone/rejection_rate"]) == 1.0
     assert float(metrics["zone/student_trained"]) == float(train_anyway)
     assert unchanged != train_anyway
+    # A skipped learner reports no PPO statistics (NaN, left out of the logs).
+    ppo_values = [float(v) for name, v in metrics.items() if name.startswith("ppo/")]
+    assert ppo_values and all(np.isnan(ppo_values)) != train_anyway
 
 
 def test_dr_reject_run_logs_diagnostics_in_range(tmp_path):
     from zone.run.train import Trainer
     config = replace_nested(TrainConfig(), {
         "zone": "reject", "total_steps": 4 * 16 * 6, "num_levels": 4,
-        "maze": {"height": 5, "width": 5, "max_steps": 12}, "dr": {"num_walls": 3},
+        "maze": {"height": 5, "width": 5, "max_steps": 12},
+        "dr": {"num_walls": 3, "new_level_per_episode": False},
         "student": {"lstm_size": 16}, "ppo": {"num_steps": 16},
         "eval": {"mazes": ("TrivialMaze",), "episodes": 2, "every": 6}, "tensorboard": False})
     Trainer(config, tmp_path / "run", progress=False).run()
@@ -116,5 +120,6 @@ def test_dr_reject_run_logs_diagnostics_in_range(tmp_path):
     for row in rows:
         assert 0.0 <= row["zone/rejection_rate"] <= 1.0
         assert row["zone/student_trained"] in (0.0, 1.0)
+        assert ("ppo/loss" in row) == (row["zone/student_trained"] == 1.0)
         assert 0.0 <= row["teacher/wall_fraction"] <= 1.0
     assert '"zone": "reject"' in (tmp_path / "run" / "config.json").read_text()

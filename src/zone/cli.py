@@ -104,13 +104,18 @@ class Bench:
 
 
 def _train(argv: list[str]) -> int:
-    from zone.run.config import PRESETS, preset
+    from zone.run.config import ALGOS, PRESETS, preset
 
     preset_name = _take_option(argv, "--preset", "paper")
     if preset_name not in PRESETS:
         return _fail(f"unknown preset {preset_name!r}; known: {', '.join(PRESETS)}")
+    # The preset depends on the algorithm (the reference trains DR's students with entropy 0.1),
+    # so --algo is read first; tyro then parses it again with everything else.
+    algo = _option_value(argv, "--algo", "dr")
+    if algo not in ALGOS:
+        return _fail(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
 
-    args = tyro.cli(Train, default=Train(config=preset(preset_name)), args=argv,
+    args = tyro.cli(Train, default=Train(config=preset(preset_name, algo)), args=argv,
                     prog=f"zone train [--preset {'|'.join(PRESETS)}]")
     enable_compilation_cache()
     from zone.evaluate import print_eval_table
@@ -242,17 +247,30 @@ COMMANDS = {"train": _train, "eval": _eval, "levels": _levels, "sweep": _sweep,
             "report": _report, "bench": _bench}
 
 
-def _take_option(argv: list[str], name: str, default: str) -> str:
-    """Removes ``name VALUE`` or ``name=VALUE`` from argv and returns VALUE."""
+def _find_option(argv: list[str], name: str) -> tuple[int, int, str] | None:
+    """Where ``name VALUE`` or ``name=VALUE`` is in argv: (start, length, VALUE), or None."""
     for i, arg in enumerate(argv):
         if arg == name and i + 1 < len(argv):
-            value = argv[i + 1]
-            del argv[i:i + 2]
-            return value
+            return i, 2, argv[i + 1]
         if arg.startswith(name + "="):
-            del argv[i]
-            return arg.split("=", 1)[1]
-    return default
+            return i, 1, arg.split("=", 1)[1]
+    return None
+
+
+def _option_value(argv: list[str], name: str, default: str) -> str:
+    """VALUE of ``name VALUE`` or ``name=VALUE`` in argv (left in place), else ``default``."""
+    found = _find_option(argv, name)
+    return default if found is None else found[2]
+
+
+def _take_option(argv: list[str], name: str, default: str) -> str:
+    """Removes ``name VALUE`` or ``name=VALUE`` from argv and returns VALUE."""
+    found = _find_option(argv, name)
+    if found is None:
+        return default
+    start, length, value = found
+    del argv[start:start + length]
+    return value
 
 
 def _fail(message: str) -> int:

@@ -10,17 +10,22 @@ it, so the pair runs as one program with the same code as a single student.
 
 REJECT and GRAD are optional, and they work with any teacher:
 - REJECT: a criterion on the task scores gives an accept mask. The protagonist trains on the
-  accepted tasks, upsampled back to K. The antagonist and the teacher see the full batch unless
-  configured otherwise: the teacher needs the rejected tasks to learn what lies outside the
-  zone.
+  accepted tasks, upsampled back to K, and so does the teacher (Algorithm 1 passes the filtered
+  tasks to ``train teacher``); ``filter_teacher`` off lets the teacher see every task. When
+  nothing is accepted both updates are skipped. The antagonist sees the full batch unless
+  configured otherwise.
 - GRAD: the per-task gradient norms of the protagonist's PPO loss, at the parameters before the
   update, combined with the teacher's own reward.
 The rollouts are the same with or without them, and every collected protagonist step counts,
-rejected ones included.
+rejected ones included. The criterion is evaluated in every variant that has one, REJECT or
+not, so the share of tasks it would reject is logged for the base algorithm too (the paper's
+Figure 5b). A learner whose update is skipped logs no PPO statistics for that update (NaN in
+the compiled metrics, left out of the logs).
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
@@ -90,11 +95,13 @@ def regret(protagonist: rollout.EpisodeStats, antagonist: rollout.EpisodeStats,
 class ZoneSettings:
     """Which ZONE techniques a curriculum applies, and how.
 
-    criterion: REJECT's difficulty criterion, ``TaskScores -> (K,) accept mask``; None is no REJECT.
+    criterion: the algorithm's difficulty criterion, ``TaskScores -> (K,) accept mask``, or None.
+        It is evaluated (and its rejection rate logged) whether or not REJECT is on.
+    reject: REJECT: train on the accepted tasks only (needs a criterion).
     train_when_all_rejected: train on the whole batch when every task is rejected (otherwise
-        that update's protagonist step is skipped).
+        that update's protagonist step, and a filtered teacher's, are skipped).
     filter_antagonist, filter_teacher: let the antagonist / the teacher learn from the filtered
-        batch too (by default they see every task).
+        batch too (the teacher does by default, as in Algorithm 1).
     grad_mode: GRAD's reward combination (``zpd.teacher_reward``: add, multiply, grad_only);
         None is no GRAD.
     grad_weight: lambda in ``regret + lambda * g``.
@@ -102,12 +109,17 @@ class ZoneSettings:
     """
 
     criterion: Optional[Callable[[TaskScores], jax.Array]] = None
+    reject: bool = False
     train_when_all_rejected: bool = False
     filter_antagonist: bool = False
-    filter_teacher: bool = False
+    filter_teacher: bool = True
     grad_mode: Optional[zpd.GradMode] = None
     grad_weight: float = 1.0
     grad_norms: bool = True
+
+    def __post_init__(self):
+        if self.reject and self.criterion is None:
+            raise ValueError("REJECT needs a difficulty criterion")
 
 
 class Curriculum:
@@ -122,15 +134,22 @@ class Curriculum:
         antagonist: train an antagonist beside the protagonist (PAIRED) and score regret.
         zone: the ZONE techniques to apply (none by default).
         clip_regret: clip regret at 0.
+        new_level_per_episode: start every episode after the first of a rollout on a fresh level
+            from ``teacher.sample_level(key, teacher_state)`` (DR as ucl-dark/paired runs it)
+            instead of replaying the proposed one. A task's scores then pool the episodes of
+            every level its environment slot played.
     """
 
     def __init__(self, env: Maze, teacher: Teacher, net: StudentNet, ppo_config: ppo.PPOConfig,
                  num_levels: int, antagonist: bool = False, zone: ZoneSettings = ZoneSettings(),
-                 clip_regret: bool = True):
+                 clip_regret: bool = True, new_level_per_episode: bool = False):
+        if new_level_per_episode and not hasattr(teacher, "sample_level"):
+            raise ValueError(f"{type(teacher).__name__} cannot draw a new level per episode")
         self.env, self.teacher, self.net = env, teacher, net
         self.ppo_config, self.num_levels = ppo_config, num_levels
         self.num_students = 2 if antagonist else 1
         self.zone, self.clip_regret = zone, clip_regret
+        self.new_level_per_episode = new_level_per_episode
 
     @property
     def steps_per_update(self) -> int:
@@ -162,8 +181,11 @@ class Curriculum:
         levels, proposal = self.teacher.propose(propose_key, state.teacher, k)
 
         # Evaluate tasks: each student's rollouts on every level.
-        trajectories, ends = jax.vmap(self._rollout, in_axes=(0, 0, None))(
-            jax.random.split(rollout_key, s), students.params, levels)
+        next_level = (functools.partial(self.teacher.sample_level, state=state.teacher)
+                      if self.new_level_per_episode else None)
+        trajectories, ends = jax.vmap(
+            lambda key, params: self._rollout(key, params, levels, next_level))(
+            jax.random.split(rollout_key, s), students.params)
         stats = jax.vmap(rollout.episode_stats)(trajectories)
         protagonist = student_at(stats, PROTAGONIST)
         antagonist = student_at(stats, ANTAGONIST) if s > 1 else None
@@ -184,13 +206,18 @@ class Curriculum:
                                  "zone/grad_norm_max": grad_norms.max(),
                                  "zone/batch_grad_norm": batch_grad_norm})
 
-        # REJECT: the protagonist keeps the tasks in the zone, refilled to K from them.
+        # The difficulty criterion, REJECT or not: what it would reject is logged for every variant.
         everything = jnp.arange(k)
         indices = jnp.broadcast_to(everything, (s, k))
         train = jnp.ones((s,), jnp.bool_)
-        teacher_indices = everything
+        teacher_indices, teacher_trained = everything, jnp.bool_(True)
         if self.zone.criterion is not None:
             accept = self.zone.criterion(scores)
+            scores = scores.replace(accept=accept)
+            zone_metrics["zone/rejection_rate"] = zpd.rejection_rate(accept)
+
+        # REJECT: the protagonist (and the teacher) keep the tasks in the zone, refilled to K.
+        if self.zone.reject:
             kept = zpd.refill_indices(reject_key, accept)
             trained = accept.any() | self.zone.train_when_all_rejected
             indices = indices.at[PROTAGONIST].set(kept)
@@ -199,10 +226,9 @@ class Curriculum:
                 indices = indices.at[ANTAGONIST].set(kept)
                 train = train.at[ANTAGONIST].set(trained)
             if self.zone.filter_teacher:
-                teacher_indices = kept
-            scores = scores.replace(accept=accept)
-            zone_metrics.update({"zone/rejection_rate": zpd.rejection_rate(accept),
-                                 "zone/student_trained": trained.astype(jnp.float32)})
+                teacher_indices, teacher_trained = kept, trained
+                zone_metrics["zone/teacher_trained"] = trained.astype(jnp.float32)
+        zone_metrics["zone/student_trained"] = train[PROTAGONIST].astype(jnp.float32)
 
         # Train the students.
         new_students, ppo_metrics = jax.vmap(self._train_student)(
@@ -210,6 +236,7 @@ class Curriculum:
         students = jax.tree_util.tree_map(
             lambda new, old: jnp.where(train.reshape((s,) + (1,) * (new.ndim - 1)), new, old),
             new_students, students)
+        ppo_metrics = {name: jnp.where(train, v, jnp.nan) for name, v in ppo_metrics.items()}
 
         # Train the teacher, with GRAD's reward where it is on.
         teacher_reward = self.teacher.reward(scores)
@@ -217,7 +244,11 @@ class Curriculum:
             teacher_reward = zpd.teacher_reward(teacher_reward, scores.grad_norms,
                                                 self.zone.grad_mode, self.zone.grad_weight)
         scores = scores.replace(teacher_reward=teacher_reward, teacher_indices=teacher_indices)
-        teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
+        new_teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
+        teacher = jax.tree_util.tree_map(lambda new, old: jnp.where(teacher_trained, new, old),
+                                         new_teacher, state.teacher)
+        teacher_metrics = {name: jnp.where(teacher_trained, v, jnp.nan)
+                           for name, v in teacher_metrics.items()}
 
         metrics = {
             **student_metrics("student", protagonist),
@@ -235,10 +266,10 @@ class Curriculum:
 
     # -- the pieces, each for one student (vmapped over the students) ------------------------
 
-    def _rollout(self, key, params, levels):
+    def _rollout(self, key, params, levels, next_level):
         return rollout.collect_on_levels(key, self.env, self.net.apply, params,
                                          self.net.initial_carry(self.num_levels), levels,
-                                         self.ppo_config.num_steps)
+                                         self.ppo_config.num_steps, next_level)
 
     def _loss(self, params, batch: ppo.Batch) -> jax.Array:
         return ppo.loss(params, self.net.apply, batch, self.ppo_config)[0]

@@ -9,6 +9,14 @@ Both are an encoder, an LSTM core and two heads:
     both:    concat -> LSTM 256 -> actor: linear 32 -> tanh -> linear (7 actions | 169 cells)
                                 -> critic: linear 32 -> tanh -> linear 1
 
+What the networks see and how they start are the reference's: the grid encoding is divided by
+``OBSERVATION_SCALE`` (10) before the convolution, and every layer is initialised as
+ucl-dark/paired initialises it (``models/common.py``, ``models/distributions.py``): the
+convolution Glorot-uniform, the LSTM's weights orthogonal with zero biases, the heads' hidden
+layers orthogonal with gain sqrt(2), the policy output orthogonal with gain 0.01 (a near-uniform
+first policy), the value output orthogonal with gain 1, and the direction and step embeddings
+PyTorch's default for a linear layer (weights and biases uniform in +-1/sqrt(fan_in)).
+
 The networks run over whole sequences ``(T, B, ...)``: everything but the LSTM's recurrence
 (the convolution, the LSTM's input projection, the heads) is one batched product over all
 ``T * B`` steps, and only ``h @ W_hh`` stays sequential (``zone.lstm``). A rollout calls them
@@ -19,7 +27,7 @@ matters most: its input projection (21,692 x 1,024) is nearly all of its 22M wei
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
+from typing import Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -29,26 +37,63 @@ from zone.envs.maze.editor import EditorObservation
 from zone.envs.maze.env import NUM_ACTIONS, NUM_DIRECTIONS, Observation
 from zone.lstm import LSTMCarry, lstm_recurrence
 
+# ucl-dark/paired (and jaxued) divide MiniGrid's integer encoding by 10 before the networks.
+OBSERVATION_SCALE = 10.0
+# The reference's gains: tanh hidden layers (init_tanh_), the policy output (its Categorical
+# head) and the value output (init_).
+HIDDEN_GAIN = 2.0 ** 0.5
+POLICY_GAIN = 0.01
+VALUE_GAIN = 1.0
+# The reference's convolutions start Glorot-uniform with zero biases (its apply_init_).
+CONV_INIT = nn.initializers.xavier_uniform()
+
+
+def orthogonal(gain: float = 1.0):
+    return nn.initializers.orthogonal(scale=gain)
+
+
+def torch_default_dense(features: int, fan_in: int, name: str) -> nn.Dense:
+    """A linear layer initialised as PyTorch's ``nn.Linear`` is by default: weights and biases
+    uniform in +-1/sqrt(fan_in) (the reference leaves its embeddings so)."""
+    bound = fan_in ** -0.5
+
+    def bias_init(key, shape, dtype=jnp.float32):
+        return jax.random.uniform(key, shape, dtype, -bound, bound)
+
+    return nn.Dense(features, name=name, bias_init=bias_init,
+                    kernel_init=nn.initializers.variance_scaling(1.0 / 3.0, "fan_in", "uniform"))
+
+
+def _flat_steps(x: jax.Array) -> jax.Array:
+    """(T, B, ...) -> (T * B, ...)."""
+    return x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
+
+
+def scaled_image(image: jax.Array) -> jax.Array:
+    """(T, B, H, W, 3) uint8 encoding -> (T * B, H, W, 3) float32, as the reference scales it."""
+    return _flat_steps(image).astype(jnp.float32) / OBSERVATION_SCALE
+
 
 class PatchConv(nn.Module):
     """A valid, stride-1 convolution over observations, as one matrix product over image
     patches: (N, H, W, C) -> (N, H - kh + 1, W - kw + 1, features).
 
-    Same parameters and initialisation as ``flax.linen.Conv`` (kernel (kh, kw, C, features),
-    bias). Written as a 2-D product because XLA's CPU convolution measured 2-3x slower here,
+    Same parameters as ``flax.linen.Conv`` (kernel (kh, kw, C, features), bias), and by default
+    its initialisation (``kernel_init``; the networks below use the reference's). Written as a 2-D product because XLA's CPU convolution measured 2-3x slower here,
     forward and weight gradient (the teacher's conv over 1,664 grids: about 190 ms against
     80 ms). No gradient flows to the images: they are observations, not parameters.
     """
 
     features: int
     kernel_size: tuple[int, int] = (3, 3)
+    kernel_init: Callable = nn.initializers.lecun_normal()
 
     @nn.compact
     def __call__(self, images: jax.Array) -> jax.Array:
         kh, kw = self.kernel_size
         n, h, w, c = images.shape
         out_h, out_w = h - kh + 1, w - kw + 1
-        kernel = self.param("kernel", nn.initializers.lecun_normal(), (kh, kw, c, self.features))
+        kernel = self.param("kernel", self.kernel_init, (kh, kw, c, self.features))
         bias = self.param("bias", nn.initializers.zeros, (self.features,))
         images = jax.lax.stop_gradient(images)
         patches = jnp.concatenate([images[:, i:i + out_h, j:j + out_w, :]
@@ -70,21 +115,21 @@ class RecurrentActorCritic(nn.Module):
         t, b = resets.shape
         if carry is None:
             carry = LSTMCarry.zeros(b, self.lstm_size)
-        gates_in = nn.Dense(4 * self.lstm_size, name="lstm_in")(features).reshape(t, b, -1)
-        w_hh = self.param("lstm_hh", nn.initializers.orthogonal(), (self.lstm_size, 4 * self.lstm_size))
+        # One bias for the gates: PyTorch's two (b_ih, b_hh) start at zero and only their sum acts.
+        gates_in = nn.Dense(4 * self.lstm_size, name="lstm_in", kernel_init=orthogonal())(features)
+        gates_in = gates_in.reshape(t, b, -1)
+        w_hh = self.param("lstm_hh", orthogonal(), (self.lstm_size, 4 * self.lstm_size))
         hidden, carry = lstm_recurrence(gates_in, w_hh, resets, carry)
         hidden = hidden.reshape(t * b, self.lstm_size)
 
-        actor = nn.tanh(nn.Dense(self.head_size, name="actor_hidden")(hidden))
-        logits = nn.Dense(self.num_actions, name="actor_out")(actor)
-        critic = nn.tanh(nn.Dense(self.head_size, name="critic_hidden")(hidden))
-        values = nn.Dense(1, name="critic_out")(critic)
+        def dense(features, name, gain):
+            return nn.Dense(features, name=name, kernel_init=orthogonal(gain))
+
+        actor = nn.tanh(dense(self.head_size, "actor_hidden", HIDDEN_GAIN)(hidden))
+        logits = dense(self.num_actions, "actor_out", POLICY_GAIN)(actor)
+        critic = nn.tanh(dense(self.head_size, "critic_hidden", HIDDEN_GAIN)(hidden))
+        values = dense(1, "critic_out", VALUE_GAIN)(critic)
         return logits.reshape(t, b, -1), values.reshape(t, b), carry
-
-
-def _flat_steps(x: jax.Array) -> jax.Array:
-    """(T, B, ...) -> (T * B, ...)."""
-    return x.reshape((x.shape[0] * x.shape[1],) + x.shape[2:])
 
 
 @dataclass(frozen=True)
@@ -113,11 +158,12 @@ class StudentNet(nn.Module):
 
     @nn.compact
     def __call__(self, obs: Observation, resets: jax.Array, carry: Optional[LSTMCarry] = None):
-        image = _flat_steps(obs.image).astype(jnp.float32)
-        features = PatchConv(self.conv_filters, name="conv")(image)
+        image = scaled_image(obs.image)
+        features = PatchConv(self.conv_filters, kernel_init=CONV_INIT, name="conv")(image)
         features = nn.relu(features).reshape(image.shape[0], -1)
         direction = jax.nn.one_hot(_flat_steps(obs.agent_dir), NUM_DIRECTIONS)
-        direction = nn.Dense(self.direction_embedding, name="direction")(direction)
+        direction = torch_default_dense(self.direction_embedding, NUM_DIRECTIONS,
+                                        "direction")(direction)
         inputs = jnp.concatenate([features, direction], axis=-1)
         return RecurrentActorCritic(self.num_actions, self.lstm_size, self.head_size,
                                     name="core")(inputs, resets, carry)
@@ -157,11 +203,11 @@ class TeacherNet(nn.Module):
     @nn.compact
     def __call__(self, obs: EditorObservation, resets: jax.Array,
                  carry: Optional[LSTMCarry] = None):
-        image = _flat_steps(obs.image).astype(jnp.float32)
-        features = PatchConv(self.conv_filters, name="conv")(image)
+        image = scaled_image(obs.image)
+        features = PatchConv(self.conv_filters, kernel_init=CONV_INIT, name="conv")(image)
         features = nn.relu(features).reshape(image.shape[0], -1)
         time = jax.nn.one_hot(_flat_steps(obs.time), self.num_steps + 1)
-        time = nn.Dense(self.time_embedding, name="time")(time)
+        time = torch_default_dense(self.time_embedding, self.num_steps + 1, "time")(time)
         inputs = jnp.concatenate([features, time, _flat_steps(obs.noise)], axis=-1)
         return RecurrentActorCritic(self.num_cells, self.lstm_size, self.head_size,
                                     name="core")(inputs, resets, carry)

@@ -4,9 +4,21 @@ Defaults are PAIRED's (ucl-dark/paired): Adam 1e-4 (eps 1e-5), 5 epochs, 1 minib
 with value clipping, value coefficient 0.5, global gradient norm clipped at 0.5, gamma 0.995,
 GAE lambda 0.95, advantages normalised, entropy 0.
 
-Time-limit truncation is bootstrapped the way that code does (``use_proper_time_limits``): the
-advantage at a truncated step is zero, so its value target is its own value estimate, and the
-step before it bootstraps from that estimate instead of treating the cut as a real end.
+Episode ends that are not the goal, two of them, are handled as ucl-dark/paired handles them
+unless a flag says otherwise:
+
+- The time limit (``bootstrap_time_limits``). The reference treats a time-limit cut as a
+  terminal: its ``use_proper_time_limits`` path overwrites value predictions only at indices
+  that are masked out of the previous step's return and cancel in their own, so the cut step's
+  target is its reward alone. With the flag on, zone's correction: the cut step's advantage is
+  zero (its target is its own value estimate) and the step before it bootstraps from that
+  estimate, so a cut is not read as a failure.
+- The rollout's end (``bootstrap_rollout_end``). The reference forces ``done`` at the last step
+  of every rollout, so an episode still running there ends with value 0. With the flag on, the
+  last step bootstraps from the critic's value of the observation after it (what jaxued does).
+
+The paper preset keeps both off (the reference's returns exactly); a test computes both on a
+hand-built rollout.
 
 Each update replays the whole rollout through the recurrent network from the rollout's initial
 LSTM state (zero: ``apply_fn`` gets carry None) with the stored episode resets; minibatches split the environments.
@@ -25,7 +37,8 @@ from flax.training.train_state import TrainState
 
 from zone.rollout import RolloutEnd, Trajectory
 
-ADVANTAGE_EPS = 1e-8
+# ucl-dark/paired normalises advantages by (A - mean) / (std + 1e-5), with PyTorch's unbiased std.
+ADVANTAGE_EPS = 1e-5
 
 
 @dataclass(frozen=True)
@@ -45,6 +58,12 @@ class PPOConfig:
     gamma: float = 0.995
     gae_lambda: float = 0.95
     normalize_advantages: bool = True
+    bootstrap_time_limits: bool = False
+    """bootstrap an episode cut by the time limit from the critic (off: the cut is a terminal,
+    as in ucl-dark/paired)"""
+    bootstrap_rollout_end: bool = False
+    """bootstrap an episode still running at the rollout's last step from the critic (off: it
+    ends there with value 0, as ucl-dark/paired forces done at the last step)"""
 
 
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
@@ -54,11 +73,16 @@ def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
     )
 
 
-def gae(rewards, values, done, truncated, last_value, gamma: float, lam: float):
+def gae(rewards, values, done, truncated, last_value, gamma: float, lam: float,
+        bootstrap_time_limits: bool = False, bootstrap_rollout_end: bool = False):
     """Generalised advantage estimation over (T, B) arrays.
 
-    Returns (advantages, value targets), both (T, B).
+    ``done`` marks every episode end (goal or time limit), ``truncated`` the time-limit ones;
+    ``last_value`` (B,) is the critic's value after the last step. The two flags are
+    ``PPOConfig``'s (see the module's docstring). Returns (advantages, value targets), (T, B).
     """
+    if not bootstrap_rollout_end:
+        last_value = jnp.zeros_like(last_value)
     next_values = jnp.concatenate([values[1:], last_value[None]], axis=0)
 
     def step(next_advantage, inputs):
@@ -66,7 +90,8 @@ def gae(rewards, values, done, truncated, last_value, gamma: float, lam: float):
         not_done = 1.0 - d.astype(jnp.float32)
         delta = reward + gamma * next_value * not_done - value
         advantage = delta + gamma * lam * not_done * next_advantage
-        advantage = jnp.where(cut, 0.0, advantage)
+        if bootstrap_time_limits:
+            advantage = jnp.where(cut, 0.0, advantage)
         return advantage, advantage
 
     _, advantages = jax.lax.scan(
@@ -86,9 +111,11 @@ class Batch:
 
 def make_batch(trajectory: Trajectory, end: RolloutEnd, config: PPOConfig) -> Batch:
     advantages, targets = gae(trajectory.rewards, trajectory.values, trajectory.done,
-                              trajectory.truncated, end.value, config.gamma, config.gae_lambda)
+                              trajectory.truncated, end.value, config.gamma, config.gae_lambda,
+                              config.bootstrap_time_limits, config.bootstrap_rollout_end)
     if config.normalize_advantages:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + ADVANTAGE_EPS)
+        advantages = ((advantages - advantages.mean())
+                      / (advantages.std(ddof=1) + ADVANTAGE_EPS))
     return Batch(trajectory=trajectory, advantages=advantages, targets=targets)
 
 

@@ -9,7 +9,7 @@ results (returns of the episodes finished inside the rollout) for teachers and Z
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +18,9 @@ from flax import struct
 from zone.envs.maze.env import Maze
 from zone.envs.maze.level import Level
 from zone.lstm import LSTMCarry
+
+# Keys for new levels are folded from each step's environment key with this stream number.
+NEW_LEVEL_STREAM = 1
 
 
 @struct.dataclass
@@ -84,15 +87,34 @@ def collect(key: jax.Array, step_env: Callable, apply_fn: Callable, params,
 
 
 def collect_on_levels(key: jax.Array, env: Maze, apply_fn: Callable, params,
-                      initial_carry: LSTMCarry, levels: Level,
-                      num_steps: int) -> tuple[Trajectory, RolloutEnd]:
-    """A student's rollout of ``num_steps`` on each of B levels (batched), replaying a level
-    whenever its episode ends."""
+                      initial_carry: LSTMCarry, levels: Level, num_steps: int,
+                      next_level: Optional[Callable[[jax.Array], Level]] = None
+                      ) -> tuple[Trajectory, RolloutEnd]:
+    """A student's rollout of ``num_steps`` on each of B levels (batched). When an episode ends
+    the level is replayed, or with ``next_level(key) -> Level`` replaced by a fresh one (DR as
+    ucl-dark/paired runs it); the episode's statistics stay with its environment slot."""
     batch = levels.agent_dir.shape[0]
     reset_key, steps_key = jax.random.split(key)
     obs, state = jax.vmap(env.reset_to_level)(jax.random.split(reset_key, batch), levels)
-    return collect(steps_key, jax.vmap(env.step), apply_fn, params, initial_carry, obs, state,
-                   num_steps)
+    step_env = jax.vmap(env.step)
+    if next_level is not None:
+        step_env = _with_new_levels(step_env, env, next_level)
+    return collect(steps_key, step_env, apply_fn, params, initial_carry, obs, state, num_steps)
+
+
+def _with_new_levels(step_env: Callable, env: Maze, next_level: Callable) -> Callable:
+    """A batched step that starts each environment whose episode ended on a new level."""
+    def step(keys, state, actions):
+        obs, state, reward, done, info = step_env(keys, state, actions)
+        level_keys = jax.vmap(lambda k: jax.random.fold_in(k, NEW_LEVEL_STREAM))(keys)
+        fresh_obs, fresh_state = jax.vmap(env.reset_to_level)(
+            level_keys, jax.vmap(next_level)(level_keys))
+        pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
+        obs = jax.tree_util.tree_map(pick, fresh_obs, obs)
+        state = jax.tree_util.tree_map(pick, fresh_state, state)
+        return obs, state, reward, done, info
+
+    return step
 
 
 def add_time_axis(obs):

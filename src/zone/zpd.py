@@ -22,22 +22,32 @@ import optax
 
 @dataclass(frozen=True)
 class RejectConfig:
-    """REJECT's settings. The criterion: ``regret`` accepts a task when regret > 0 (PAIRED's:
-    the protagonist does worse than the antagonist); ``return`` when the protagonist's mean
-    return lies in [return_min, return_max] (DR, or any teacher); ``auto`` is regret when there
-    is an antagonist and return otherwise. With every task rejected the protagonist's update is
-    skipped, unless ``train_when_all_rejected``. The filtered batch trains the protagonist;
-    ``filter_antagonist`` and ``filter_teacher`` filter theirs too (off by default: the teacher
-    needs the zero-regret tasks to learn what lies outside the zone). With ``filter_teacher`` and
-    nothing accepted, the teacher still learns from the whole batch: skipping it would leave a
-    teacher whose every task is rejected with no signal to change."""
+    """REJECT's settings.
 
-    criterion: Literal["auto", "regret", "return"] = "auto"
+    The criterion: ``regret`` accepts a task when regret > 0 (PAIRED's: the protagonist does
+    worse than the antagonist); ``success`` when the protagonist's success rate over the
+    episodes it finished on the task lies in [success_min, success_max] (Goal GAN's, the one the
+    paper names for a teacher without an antagonist); ``return`` when its mean return lies in
+    [return_min, return_max] (with MiniGrid's reward a solved episode returns at least 0.1 and
+    above 0.9 only when shorter than 28 steps, so this reads "short", not "always solved");
+    ``auto`` is regret with an antagonist and success without.
+
+    With every task rejected the protagonist's update is skipped, unless
+    ``train_when_all_rejected``. The filtered batch trains the protagonist and, as Algorithm 1
+    has it, the teacher (``filter_teacher``, on by default: PAIRED's teacher then learns only from
+    tasks with regret > 0; off, it sees every task, the zero-regret ones included). The teacher's
+    update is skipped with the protagonist's when nothing is accepted. ``filter_antagonist``
+    filters the antagonist's batch too (off by default).
+    """
+
+    criterion: Literal["auto", "regret", "success", "return"] = "auto"
+    success_min: float = 0.1
+    success_max: float = 0.9
     return_min: float = 0.1
     return_max: float = 0.9
     train_when_all_rejected: bool = False
     filter_antagonist: bool = False
-    filter_teacher: bool = False
+    filter_teacher: bool = True
 
 
 def positive_regret(regret: jax.Array) -> jax.Array:
@@ -46,10 +56,10 @@ def positive_regret(regret: jax.Array) -> jax.Array:
     return regret > 0
 
 
-def return_in_range(returns: jax.Array, r_min: float, r_max: float) -> jax.Array:
-    """The task is in the zone when the student's return lies in [r_min, r_max] (Goal GAN's
-    [0.1, 0.9] on success rates; any teacher). (K,) -> (K,) bool."""
-    return (returns >= r_min) & (returns <= r_max)
+def in_range(values: jax.Array, low: float, high: float) -> jax.Array:
+    """The task is in the zone when the student's score (success rate, return) lies in
+    [low, high] (Goal GAN's [0.1, 0.9] on success rates; any teacher). (K,) -> (K,) bool."""
+    return (values >= low) & (values <= high)
 
 
 def refill_indices(key: jax.Array, accept: jax.Array) -> jax.Array:

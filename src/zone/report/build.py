@@ -21,6 +21,9 @@ from zone.report import stats
 from zone.run.files import CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME, MetricsLog, write_atomic
 
 EARLY_SHARE = 0.1     # "the first 10% of training" of the paper's Figure 5a
+# The paper's colours: the base algorithm black, REJECT red, GRAD blue, REJECT+GRAD purple.
+PAPER_COLOURS = {"": "black", "+reject": "tab:red", "+grad": "tab:blue",
+                 "+reject+grad": "tab:purple", "grad-only": "tab:green"}
 SMOOTHING = 10        # updates in the running mean of per-update diagnostics
 # Once the page has loaded, the body records how many of its images a browser decoded, so a
 # headless browser (the report's test) can check that every image is shown.
@@ -151,14 +154,29 @@ def _figure_files(fig, out: Path, name: str) -> Path:
     return png
 
 
-def _band_plot(ax, groups, key, smooth=1):
+def group_colours(groups: list[Group]) -> dict[str, str]:
+    """One colour per group, the same in every figure: the paper's colours when each variant
+    appears once and no two bases share them (paired and dr each black otherwise), else the
+    default cycle by the group's place in the report."""
+    variants = [g.variant for g in groups]
+    bases = {v.split("+")[0] for v in variants if v != "grad-only"}
+    if len(set(variants)) == len(variants) and len(bases) <= 1:
+        def paper(variant):
+            return PAPER_COLOURS["grad-only" if variant == "grad-only"
+                                 else variant[len(variant.split("+")[0]):]]
+        return {g.name: paper(g.variant) for g in groups}
+    return {g.name: f"C{i % 10}" for i, g in enumerate(groups)}
+
+
+def _band_plot(ax, groups, key, colours: dict[str, str], smooth=1):
     for group in groups:
         band = seed_band(group, key, smooth)
         if band is None:
             continue
         steps, mean, low, high = band
-        line, = ax.plot(steps, mean, label=f"{group.name} (n={len(group.runs)})")
-        ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+        colour = colours[group.name]
+        ax.plot(steps, mean, color=colour, label=f"{group.name} (n={len(group.runs)})")
+        ax.fill_between(steps, low, high, color=colour, alpha=0.2)
     ax.set_xlabel("environment steps (protagonist)")
     ax.grid(alpha=0.3)
 
@@ -170,13 +188,14 @@ def make_figures(groups: list[Group], out: Path) -> dict[str, Path]:
 
     (out / "figures").mkdir(parents=True, exist_ok=True)
     figures = {}
+    colours = group_colours(groups)
     mazes = common_mazes(groups)
     cols = min(3, len(mazes))
     rows = -(-len(mazes) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.2 * rows), squeeze=False,
                              layout="constrained")
     for ax, maze in zip(axes.ravel(), mazes):
-        _band_plot(ax, groups, f"eval/{maze}/solve_rate")
+        _band_plot(ax, groups, f"eval/{maze}/solve_rate", colours)
         ax.set_title(maze)
         ax.set_ylabel("solve rate")
         ax.set_ylim(-0.02, 1.02)
@@ -187,9 +206,9 @@ def make_figures(groups: list[Group], out: Path) -> dict[str, Path]:
     figures["solve_rate"] = _figure_files(fig, out, "solve_rate")
 
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
-    _band_plot(axes[0], groups, "zone/rejection_rate", SMOOTHING)
-    axes[0].set_title("REJECT: share of tasks rejected")
-    _band_plot(axes[1], groups, "zone/grad_norm_mean", SMOOTHING)
+    _band_plot(axes[0], groups, "zone/rejection_rate", colours, SMOOTHING)
+    axes[0].set_title("share of tasks the criterion rejects (REJECT on or not)")
+    _band_plot(axes[1], groups, "zone/grad_norm_mean", colours, SMOOTHING)
     axes[1].set_title("per-task gradient norm (mean over tasks)")
     for ax in axes:
         if ax.lines:
@@ -204,7 +223,8 @@ def make_figures(groups: list[Group], out: Path) -> dict[str, Path]:
             _, walls = series(run, "teacher/wall_fraction")
             early.extend(walls[:max(1, int(EARLY_SHARE * len(walls)))])
         if early:
-            ax.hist(early, bins=20, range=(0, 1), alpha=0.5, label=group.name)
+            ax.hist(early, bins=20, range=(0, 1), alpha=0.5, label=group.name,
+                    color=colours[group.name])
     ax.set_xlabel("wall fraction of the generated levels (batch mean per update)")
     ax.set_ylabel("updates")
     ax.set_title(f"Walls in the first {EARLY_SHARE:.0%} of training")

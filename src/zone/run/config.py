@@ -1,8 +1,10 @@
 """Run configuration: typed dataclasses whose defaults are the paper's setting, and presets.
 
-``paper`` is the defaults exactly (ucl-dark/paired's hyperparameters, 15x15 mazes, 32 levels x
-256 steps per update, 250M student steps). ``cpu`` is a smaller setting in which a student
-visibly learns on a 2-core machine within 15 minutes; ``PRESETS`` says what it changes.
+``paper`` is the experiment the paper ran (ucl-dark/paired unchanged: its hyperparameters, 15x15
+mazes, 32 levels x 256 steps per update, about 250M student steps): the defaults, plus the
+reference's per-algorithm settings (``REFERENCE_ALGO_SETTINGS``: DR's students train with entropy
+0.1). ``cpu`` is a smaller setting in which a student visibly learns on a 2-core machine within
+15 minutes; ``PRESETS`` says what it changes. ``preset(name, algo)`` builds either.
 """
 
 from __future__ import annotations
@@ -46,8 +48,11 @@ class EvalConfig:
 
     mazes: Annotated[tuple[str, ...], tyro.conf.arg(aliases=("--eval-mazes",))] = PAPER_EVAL_MAZES
     episodes: Annotated[int, tyro.conf.arg(aliases=("--eval-episodes",))] = 100
-    every: int = 500
+    """episodes per maze (the reference: 10, the first 10 to finish over 4 parallel copies)"""
+    every: int = 250
+    """updates between evaluations (the reference's test_interval)"""
     greedy: bool = False
+    """argmax actions (the reference samples, as zone does by default)"""
 
 
 @dataclass(frozen=True)
@@ -71,9 +76,9 @@ class TrainConfig:
     """the teacher: domain randomisation, PAIRED, or PAIRED's teacher paid the protagonist's
     per-task gradient norm alone (GRAD-only)"""
     zone: Literal["none", "reject", "grad", "reject+grad"] = "none"
-    """ZONE techniques: reject trains the protagonist only on tasks in the zone (regret > 0 with
-    an antagonist, else return in [reject.return_min, reject.return_max]); grad adds the
-    per-task gradient norm to PAIRED's reward"""
+    """ZONE techniques: reject trains the protagonist (and the teacher) only on tasks in the
+    zone (regret > 0 with an antagonist, else success rate in [reject.success_min,
+    reject.success_max]); grad adds the per-task gradient norm to PAIRED's reward"""
     seed: int = 0
     total_steps: int = 250_000_000
     """student transitions to collect (every collected one counts)"""
@@ -109,6 +114,28 @@ class TrainConfig:
                       if self.algo == "dr" else "GRAD-only already pays the teacher GRAD alone")
             raise ValueError(f"--zone {self.zone} does not apply to --algo {self.algo} ({reason}); "
                              f"choose one of {', '.join(allowed)}")
+        if self.reject.criterion == "regret" and not self.has_antagonist:
+            raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
+        if self.uses_reject and self.criterion is None:
+            raise ValueError("--zone reject scores each level by the episodes played on it, but with "
+                             "--dr.new-level-per-episode every episode is on a new level; add "
+                             "--dr.no-new-level-per-episode (dcd's DR: one level per rollout)")
+
+    @property
+    def has_antagonist(self) -> bool:
+        return self.algo in ("paired", "grad-only")
+
+    @property
+    def criterion(self) -> str | None:
+        """The difficulty criterion this run evaluates (REJECT on or not): regret, success or
+        return; None for DR with a new level per episode, where no level is played twice."""
+        if self.reject.criterion != "auto":
+            name = self.reject.criterion
+        else:
+            name = "regret" if self.has_antagonist else "success"
+        if not self.has_antagonist and self.dr.new_level_per_episode:
+            return None
+        return name
 
     @property
     def variant(self) -> str:
@@ -130,6 +157,11 @@ class TrainConfig:
             return True
         return self.grad.log_norms == "auto" and self.algo != "dr"
 
+
+# ucl-dark/paired's per-algorithm settings (its train_scripts/configs/minigrid/*.json), which the
+# paper preset adds to the defaults: its DR config trains the students with entropy 0.1, its
+# PAIRED config with 0 (the default).
+REFERENCE_ALGO_SETTINGS: dict[str, dict] = {"dr": {"ppo": {"entropy_coef": 0.1}}}
 
 PRESETS: dict[str, dict] = {
     "paper": {},
@@ -183,10 +215,27 @@ def replace_nested(config, overrides: dict):
     return dataclasses.replace(config, **changes)
 
 
-def preset(name: str) -> TrainConfig:
+def preset_changes(name: str, algo: str = "dr") -> dict:
+    """The overrides of the defaults that preset ``name`` makes for ``algo``: the reference's
+    settings for the algorithm, then the preset's own (which win)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    return replace_nested(TrainConfig(), PRESETS[name])
+    return merge({"algo": algo}, REFERENCE_ALGO_SETTINGS.get(algo, {}), PRESETS[name])
+
+
+def preset(name: str, algo: str = "dr") -> TrainConfig:
+    """The config of preset ``name`` for ``algo`` (dr, paired or grad-only)."""
+    return replace_nested(TrainConfig(), preset_changes(name, algo))
+
+
+def merge(*dicts: dict) -> dict:
+    """Nested dicts merged left to right (a later value wins; dicts merge key by key)."""
+    out: dict = {}
+    for extra in dicts:
+        for key, value in extra.items():
+            out[key] = (merge(out[key], value)
+                        if isinstance(value, dict) and isinstance(out.get(key), dict) else value)
+    return out
 
 
 def to_dict(config) -> dict:

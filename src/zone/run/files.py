@@ -126,7 +126,9 @@ def _normalise(value):
 
 
 class MetricsLog:
-    """The append-only ``metrics.jsonl``; non-finite numbers are written as null."""
+    """The append-only ``metrics.jsonl``. A metric that is not finite is left out of its row:
+    NaN marks what was not measured in that update (a skipped learner's PPO statistics, a
+    return with no finished episode)."""
 
     def __init__(self, path: Path):
         self.path = Path(path)
@@ -142,7 +144,7 @@ class MetricsLog:
     def append(self, rows: list[dict]) -> None:
         with open(self.path, "a") as f:
             for row in rows:
-                f.write(json.dumps({k: _finite(v) for k, v in row.items()}) + "\n")
+                f.write(json.dumps(finite_only(row)) + "\n")
             f.flush()
             os.fsync(f.fileno())
 
@@ -152,10 +154,10 @@ class MetricsLog:
         return [json.loads(line) for line in self.path.read_text().splitlines() if line.strip()]
 
 
-def _finite(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
+def finite_only(row: dict) -> dict:
+    """The row without its non-finite (NaN, infinite) and None values."""
+    return {k: v for k, v in row.items()
+            if v is not None and not (isinstance(v, float) and not math.isfinite(v))}
 
 
 def run_info(variant: str) -> dict:

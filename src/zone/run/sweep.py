@@ -66,13 +66,6 @@ def _nested(flat: dict, where: str) -> dict:
     return out
 
 
-def _merge(base: dict, extra: dict) -> dict:
-    out = dict(base)
-    for key, value in extra.items():
-        out[key] = _merge(out[key], value) if isinstance(value, dict) and isinstance(out.get(key), dict) else value
-    return out
-
-
 def load_spec(path: Path) -> list[Cell]:
     """The cells a spec file describes; a malformed spec stops with one line saying where."""
     path = Path(path)
@@ -104,9 +97,10 @@ def load_spec(path: Path) -> list[Cell]:
         for zone in zones if isinstance(zones, list) else [zones]:
             for combo in itertools.product(*grid.values()):
                 chosen = dict(zip(grid, combo))
-                changes = _merge(_merge(PRESETS[preset_name], overrides), _nested(chosen, where))
-                changes = _merge(changes, {"algo": entry.get("algo", "dr"), "zone": zone})
                 try:
+                    algo = entry.get("algo", "dr")
+                    changes = config_lib.merge(config_lib.preset_changes(preset_name, algo),
+                                               overrides, _nested(chosen, where), {"zone": zone})
                     config = config_lib.replace_nested(TrainConfig(), changes)
                 except (TypeError, ValueError) as err:
                     raise ValueError(f"{where}: {str(err).splitlines()[0]}") from None

@@ -28,7 +28,7 @@ from zone.nets import make_student
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME,
-                            CheckpointError, MetricsLog, load_checkpoint, run_info,
+                            CheckpointError, MetricsLog, finite_only, load_checkpoint, run_info,
                             save_checkpoint, write_atomic)
 from zone.teachers.dr import DomainRandomisation
 from zone.teachers.paired import PAIREDTeacher
@@ -45,31 +45,33 @@ def build_curriculum(config: TrainConfig) -> Curriculum:
     """The curriculum a config describes: its world, teacher, students and ZONE techniques."""
     maze = config.maze
     env = Maze(max_steps=maze.max_steps, view_size=maze.view_size)
-    paired = config.algo in ("paired", "grad-only")
+    paired = config.has_antagonist
     teacher = (PAIREDTeacher(maze.height, maze.width, config.paired) if paired
                else DomainRandomisation(maze.height, maze.width, config.dr))
     reject = config.reject
-    settings = ZoneSettings(grad_norms=config.logs_grad_norms, grad_weight=config.grad.weight)
-    if config.uses_reject:
-        criterion = reject.criterion if reject.criterion != "auto" else ("regret" if paired else "return")
-        if criterion == "regret" and not paired:
-            raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
-        settings = dataclasses.replace(
-            settings, criterion=_criterion(criterion, reject),
-            train_when_all_rejected=reject.train_when_all_rejected,
-            filter_antagonist=reject.filter_antagonist, filter_teacher=reject.filter_teacher)
+    criterion = config.criterion
+    settings = ZoneSettings(
+        criterion=_criterion(criterion, reject) if criterion else None,
+        reject=config.uses_reject, train_when_all_rejected=reject.train_when_all_rejected,
+        filter_antagonist=reject.filter_antagonist, filter_teacher=reject.filter_teacher,
+        grad_norms=config.logs_grad_norms, grad_weight=config.grad.weight)
     if config.uses_grad:
         mode = "grad_only" if config.algo == "grad-only" else config.grad.mode
         settings = dataclasses.replace(settings, grad_mode=mode)
     return Curriculum(env, teacher, make_student(config.student), config.ppo, config.num_levels,
-                      antagonist=paired, zone=settings, clip_regret=config.paired.clip_regret)
+                      antagonist=paired, zone=settings, clip_regret=config.paired.clip_regret,
+                      new_level_per_episode=not paired and config.dr.new_level_per_episode)
 
 
 def _criterion(name: str, reject: RejectConfig):
+    """The difficulty criterion ``name`` as a function of the task scores."""
     if name == "regret":
         return lambda scores: zpd.positive_regret(scores.regret)
+    if name == "success":
+        low, high = reject.success_min, reject.success_max
+        return lambda scores: zpd.in_range(scores.protagonist.solve_rate, low, high)
     low, high = reject.return_min, reject.return_max
-    return lambda scores: zpd.return_in_range(scores.protagonist.mean_return, low, high)
+    return lambda scores: zpd.in_range(scores.protagonist.mean_return, low, high)
 
 
 def updates_for(config: TrainConfig) -> int:
@@ -142,7 +144,7 @@ class _SeedRun:
             self.writer.flush()
         if self.wandb is not None:
             for row in rows:
-                self.wandb.log({k: v for k, v in row.items() if v is not None}, step=row["update"])
+                self.wandb.log(finite_only(row), step=row["update"])
 
     def close(self) -> None:
         if self.writer is not None:
