@@ -10,14 +10,16 @@ import jax
 import jax.numpy as jnp
 
 from zone import ppo, rollout
-from zone.bench import (DR_BENCHMARK, _time, machine, matmul_rate, student_flops_per_transition,
+from zone.bench import (DR_BENCHMARKS, _time, machine, matmul_rate, student_flops_per_transition,
                          update_flops)
 from zone.lstm import LSTMCarry, lstm_recurrence
+from zone.run.config import preset, replace_nested
 from zone.run.train import build_curriculum
 
 
 def main():
-    config = DR_BENCHMARK
+    # The update's parts on levels replayed for the whole rollout (dcd's DR).
+    config = replace_nested(preset("paper", "dr"), DR_BENCHMARKS["dr-dcd"])
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))
     student, net = state.protagonist, curriculum.net

@@ -271,15 +271,20 @@ def test_env_interface_matches_place_and_build(editor):
     for a, b in zip(jax.tree_util.tree_leaves(manual), jax.tree_util.tree_leaves(state)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
-    # build(key): start from split(key)[0], placements with split(split(key)[1], num_steps).
+    # build(key) is stepping through place at once: the same level whenever the agent's cell
+    # is not the goal's (the start direction from split(key)[0], as start draws it) ...
     build_key = jax.random.PRNGKey(10)
-    built = editor.build(build_key, jnp.array(cells))
-    start_key, step_key = jax.random.split(build_key)
-    by_hand = editor.start(start_key)
-    for k, cell in zip(jax.random.split(step_key, editor.num_steps), cells):
+    off_goal = cells[:-1] + [3]
+    built_off = editor.build(build_key, jnp.array(off_goal))
+    by_hand = editor.start(jax.random.split(build_key)[0])
+    for k, cell in zip(jax.random.split(jax.random.PRNGKey(11), editor.num_steps), off_goal):
         by_hand = editor.place(k, by_hand, jnp.int32(cell))
-    for a, b in zip(jax.tree_util.tree_leaves(to_level(by_hand)), jax.tree_util.tree_leaves(built)):
+    for a, b in zip(jax.tree_util.tree_leaves(to_level(by_hand)), jax.tree_util.tree_leaves(built_off)):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    # ... and on the goal, the agent lands on a free cell that is not the goal.
+    built = editor.build(build_key, jnp.array(cells))
+    x, y = pos(built.agent_pos)
+    assert not bool(built.wall_map[y, x]) and (x, y) != pos(built.goal_pos)
 
     # Whatever the keys, walls and goal follow the cells alone.
     wall_map, goal, _ = oracle(cells)

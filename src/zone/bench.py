@@ -5,9 +5,11 @@
 - env: environment-only steps/s, random actions, ``jit(scan(vmap(step)))``, 32 and 256 envs.
 - lstm: the student's PPO pass through the LSTM recurrence (T=256, B=32, H=256), forward and
   backward, hand-written backward vs autodiff through ``lax.scan``.
-- dr: domain-randomisation training at the paper configuration (32 levels x 256 steps, LSTM
-  256, 5 PPO epochs): student steps/s, and the GFLOP/s that the update's matrix products
-  amount to (``update_flops``), against the measured matmul peak.
+- dr, dr-dcd: domain-randomisation training at the paper configuration (32 levels x 256 steps,
+  LSTM 256, 5 PPO epochs): student steps/s, and the GFLOP/s that the update's matrix products
+  amount to (``update_flops``), against the measured matmul peak. ``dr`` draws a new level
+  after every episode (the paper preset, ucl-dark's DR); ``dr-dcd`` replays each level for the
+  whole rollout (dcd's DR, what the earlier figures measured).
 - paired, paired+reject+grad: PAIRED at the paper configuration (teacher: 22.5M weights, 32
   editor episodes of 52 steps, 5 PPO epochs; two students), protagonist steps/s, GFLOP/s, and
   the peak resident memory of a fresh process that builds, compiles and runs it. ``paired`` is
@@ -32,8 +34,12 @@ from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
 from zone.run.config import TrainConfig, preset, replace_nested
 from zone.run.train import build_curriculum
 
-# DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics.
-DR_BENCHMARK = replace_nested(TrainConfig(), {"grad": {"log_norms": "off"}})
+# DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics; with
+# the paper preset's new level per episode, and with dcd's one level per rollout.
+DR_BENCHMARKS = {
+    "dr": {"grad": {"log_norms": "off"}},
+    "dr-dcd": {"grad": {"log_norms": "off"}, "dr": {"new_level_per_episode": False}},
+}
 # The PAIRED variants ``zone bench`` times, as config overrides of the paper configuration.
 PAIRED_BENCHMARKS = {
     "paired": {"algo": "paired", "zone": "none", "grad": {"log_norms": "off"}},
@@ -202,7 +208,7 @@ def paired_rate(name: str, updates: int) -> tuple[float, float, float, float]:
 def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
     print(f"machine: {machine()}")
     results = {}
-    if "matmul" in what or "dr" in what:
+    if "matmul" in what or any(name in what for name in DR_BENCHMARKS):
         results["matmul_peak"] = matmul_rate(2048, 2048, 2048)
         print(f"matmul fp32 2048^3:           {results['matmul_peak']:8.1f} GFLOP/s (peak)")
         results["matmul_lstm_step"] = matmul_rate(32, 405, 1024)
@@ -216,11 +222,14 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
         results["lstm_autodiff_us"] = lstm_pass_us_per_step(lstm_recurrence_autodiff)
         print(f"LSTM pass T=256 B=32 H=256:   {results['lstm_custom_us']:8.1f} us/step hand-written "
               f"backward, {results['lstm_autodiff_us']:.1f} us/step autodiff")
-    if "dr" in what:
-        sps, seconds, gflop = training_rate(DR_BENCHMARK, updates)
-        results.update(dr_sps=sps, dr_seconds_per_update=seconds, dr_gflop_per_update=gflop)
+    for name, overrides in DR_BENCHMARKS.items():
+        if name not in what:
+            continue
+        sps, seconds, gflop = training_rate(replace_nested(preset("paper", "dr"), overrides), updates)
+        results.update({f"{name}_sps": sps, f"{name}_seconds_per_update": seconds,
+                        f"{name}_gflop_per_update": gflop})
         rate = gflop / seconds
-        print(f"DR training, paper config:    {sps:10,.0f} student steps/s ({seconds:.2f} s/update, "
+        print(f"{name + ', paper config:':30s}{sps:10,.0f} student steps/s ({seconds:.2f} s/update, "
               f"{gflop:.0f} GFLOP/update = {rate:.0f} GFLOP/s, "
               f"{100 * rate / results['matmul_peak']:.0f}% of the matmul peak)")
     for name in PAIRED_BENCHMARKS:
@@ -233,7 +242,7 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
               f"{gflop:.0f} GFLOP/update = {gflop / seconds:.0f} GFLOP/s), peak memory {peak_gb:.2f} GB")
     if "seeds" in what:
         for algo in ("dr", "paired"):
-            config = replace_nested(preset("cpu"), {"algo": algo})
+            config = preset("cpu", algo)
             one, _, _ = training_rate(config, updates)
             eight, _, _ = training_rate(config, updates, seeds=8)
             results.update({f"seeds_{algo}_1": one, f"seeds_{algo}_8": eight})

@@ -97,8 +97,9 @@ class Report:
 class Bench:
     """Measure speed on this machine (paper configuration: 32 envs x 256 steps, LSTM 256)."""
 
-    what: tuple[Literal["matmul", "env", "lstm", "dr", "paired", "paired+reject+grad", "seeds"], ...] = (
-        "matmul", "env", "lstm", "dr", "paired", "paired+reject+grad", "seeds")
+    what: tuple[Literal["matmul", "env", "lstm", "dr", "dr-dcd", "paired", "paired+reject+grad",
+                        "seeds"], ...] = (
+        "matmul", "env", "lstm", "dr", "dr-dcd", "paired", "paired+reject+grad", "seeds")
     updates: int = 3
     """timed training updates (after one warm-up chunk)"""
 

@@ -32,6 +32,7 @@ from typing import Callable, Optional
 import jax
 import jax.numpy as jnp
 import flax.linen as nn
+import numpy as np
 
 from zone.envs.maze.editor import EditorObservation
 from zone.envs.maze.env import NUM_ACTIONS, NUM_DIRECTIONS, Observation
@@ -49,7 +50,28 @@ CONV_INIT = nn.initializers.xavier_uniform()
 
 
 def orthogonal(gain: float = 1.0):
-    return nn.initializers.orthogonal(scale=gain)
+    """A 2-D kernel with orthonormal columns (or rows, whichever are fewer) times ``gain``: the
+    Haar-random matrix that ``flax.linen.initializers.orthogonal`` and PyTorch's ``orthogonal_``
+    draw, from the QR of a Gaussian matrix with the signs of R's diagonal taken out.
+
+    The QR runs on the host (numpy) because XLA's CPU runtime deadlocked here when one
+    compiled program held many LAPACK QRs at once: a run's jitted initialisation with the
+    twelve orthogonal kernels of PAIRED's two students and teacher never returned.
+    """
+    def init(key, shape, dtype=jnp.float32):
+        rows, cols = shape
+        tall = (max(rows, cols), min(rows, cols))
+        gaussian = jax.random.normal(key, tall, jnp.float32)
+        q = jax.pure_callback(_host_orthonormal_columns, jax.ShapeDtypeStruct(tall, jnp.float32),
+                              gaussian, vmap_method="sequential")
+        return (gain * (q if rows >= cols else q.T)).astype(dtype)
+
+    return init
+
+
+def _host_orthonormal_columns(matrix: np.ndarray) -> np.ndarray:
+    q, r = np.linalg.qr(np.asarray(matrix, np.float32))
+    return (q * np.sign(np.diagonal(r))).astype(np.float32)
 
 
 def torch_default_dense(features: int, fan_in: int, name: str) -> nn.Dense:

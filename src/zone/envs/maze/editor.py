@@ -103,17 +103,24 @@ class Editor:
         return state.replace(wall_map=wall_map, goal_pos=goal_pos, agent_pos=agent_pos, time=t + 1)
 
     def build(self, key: jax.Array, cells: jax.Array) -> Level:
-        """Plays a whole episode of ``num_steps`` cell choices and returns the level."""
-        reset_key, step_key = jax.random.split(key)
-        state = self.start(reset_key)
-
-        def body(state, inputs):
-            k, cell = inputs
-            return self.place(k, state, cell), None
-
-        keys = jax.random.split(step_key, self.num_steps)
-        state, _ = jax.lax.scan(body, state, (keys, cells))
-        return to_level(state)
+        """The level a whole episode of ``num_steps`` cell choices writes, with ``place``'s rules
+        applied at once: the walls, then the goal (clearing its cell), then the agent (clearing
+        its cell, or on the goal a uniformly random free cell). The same level as stepping
+        through ``place``, with one random draw instead of one per step: DR builds a level after
+        every finished episode inside its rollouts, where stepping measured 0.96 s of a 2.3 s
+        update. ``key`` splits into the start direction's key (``start``) and the free cell's."""
+        start_key, cell_key = jax.random.split(key)
+        walls, goal, agent = cells[:self.num_walls], cells[self.num_walls], cells[self.num_walls + 1]
+        flat = jnp.zeros((self.num_cells,), jnp.bool_).at[walls].set(True)
+        flat = flat.at[goal].set(False).at[agent].set(False)
+        free = ~flat & (jnp.arange(self.num_cells) != goal)
+        random_cell = jax.random.categorical(cell_key, jnp.where(free, 0.0, -jnp.inf))
+        return Level(
+            wall_map=flat.reshape(self.height, self.width),
+            goal_pos=self.cell_xy(goal),
+            agent_pos=self.cell_xy(jnp.where(agent == goal, random_cell, agent)),
+            agent_dir=self.start(start_key).agent_dir,
+        )
 
     # -- the editor as the teacher's world ---------------------------------------------------
 
