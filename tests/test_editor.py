@@ -274,7 +274,7 @@ def test_env_interface_matches_place_and_build(editor):
     # build(key) is stepping through place at once: the same level whenever the agent's cell
     # is not the goal's (the start direction from split(key)[0], as start draws it) ...
     build_key = jax.random.PRNGKey(10)
-    off_goal = cells[:-1] + [3]
+    off_goal = cells[:-1] + [cells[1]]        # the agent on a wall cell, which it clears
     built_off = editor.build(build_key, jnp.array(off_goal))
     by_hand = editor.start(jax.random.split(build_key)[0])
     for k, cell in zip(jax.random.split(jax.random.PRNGKey(11), editor.num_steps), off_goal):

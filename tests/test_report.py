@@ -149,10 +149,13 @@ def test_each_variant_keeps_one_colour_and_the_rejection_panel_has_every_variant
     fig, (solve, reject) = plt.subplots(1, 2)
     _band_plot(solve, groups, "eval/Maze/solve_rate", colours)
     _band_plot(reject, groups, "zone/rejection_rate", colours)
-    solve_lines = {line.get_label(): line.get_color() for line in solve.lines}
-    reject_lines = {line.get_label(): line.get_color() for line in reject.lines}
+    from matplotlib.colors import to_hex
+    solve_lines = {line.get_label(): to_hex(line.get_color()) for line in solve.lines}
+    reject_lines = {line.get_label(): to_hex(line.get_color()) for line in reject.lines}
     assert len(reject_lines) == len(variants)          # plain PAIRED's rate is there too
     assert solve_lines == reject_lines
+    for group in groups:
+        assert solve_lines[f"{group.name} (n=2)"] == to_hex(colours[group.name])
     plt.close(fig)
     # Two bases in one report: the default cycle, still one colour per group everywhere.
     mixed = groups + [Group("dr", [run("dr", 0, False)])]
