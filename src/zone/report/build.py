@@ -101,8 +101,10 @@ def common_mazes(groups: list[Group]) -> list[str]:
 def base_of(group: Group, names: list[str]) -> str | None:
     """The base algorithm a variant improves on: paired for paired+..., and for grad-only; dr
     for dr+...; None when that base is not in the report."""
+    from zone.teachers.registry import TEACHERS
+
     algo = group.runs[0].config["algo"]
-    base = "paired" if algo == "grad-only" else algo
+    base = TEACHERS[algo].base if algo in TEACHERS else algo
     return base if base in names and base != group.name else None
 
 

@@ -21,12 +21,8 @@ from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
 from zone.teachers.dr import DRConfig
 from zone.teachers.paired import PAIREDConfig
+from zone.teachers.registry import ALGOS, entry as teacher_entry
 from zone.zpd import RejectConfig
-
-# The teacher algorithms, and the ZONE techniques that apply to each.
-ALGOS = ("dr", "paired", "grad-only")
-ZONE_CHOICES = {"dr": ("none", "reject"), "paired": ("none", "reject", "grad", "reject+grad"),
-                "grad-only": ("none", "reject")}
 
 # The held-out mazes the PAIRED papers report (dcd's results files), plus FourRooms.
 PAPER_EVAL_MAZES = ("FourRooms", "SixteenRooms", "Labyrinth", "Labyrinth2", "Maze", "Maze2")
@@ -72,7 +68,7 @@ class GradConfig:
 class TrainConfig:
     """Everything that defines a training run."""
 
-    algo: Literal["dr", "paired", "grad-only"] = "dr"
+    algo: Literal[ALGOS] = "dr"
     """the teacher: domain randomisation, PAIRED, or PAIRED's teacher paid the protagonist's
     per-task gradient norm alone (GRAD-only)"""
     zone: Literal["none", "reject", "grad", "reject+grad"] = "none"
@@ -106,13 +102,10 @@ class TrainConfig:
     wandb_project: str = "zone"
 
     def __post_init__(self):
-        allowed = ZONE_CHOICES.get(self.algo)
-        if allowed is None:
-            raise ValueError(f"unknown algo {self.algo!r}; expected one of {', '.join(ALGOS)}")
+        allowed = teacher_entry(self.algo).zones
         if self.zone not in allowed:
-            reason = ("DR's teacher does not learn, so GRAD has nothing to reward"
-                      if self.algo == "dr" else "GRAD-only already pays the teacher GRAD alone")
-            raise ValueError(f"--zone {self.zone} does not apply to --algo {self.algo} ({reason}); "
+            raise ValueError(f"--zone {self.zone} does not apply to --algo {self.algo} "
+                             f"({teacher_entry(self.algo).why_not}); "
                              f"choose one of {', '.join(allowed)}")
         if self.reject.criterion == "regret" and not self.has_antagonist:
             raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
@@ -123,7 +116,7 @@ class TrainConfig:
 
     @property
     def has_antagonist(self) -> bool:
-        return self.algo in ("paired", "grad-only")
+        return teacher_entry(self.algo).antagonist
 
     @property
     def criterion(self) -> str | None:
@@ -133,7 +126,7 @@ class TrainConfig:
             name = self.reject.criterion
         else:
             name = "regret" if self.has_antagonist else "success"
-        if not self.has_antagonist and self.dr.new_level_per_episode:
+        if self.algo == "dr" and self.dr.new_level_per_episode:
             return None
         return name
 
@@ -148,14 +141,14 @@ class TrainConfig:
 
     @property
     def uses_grad(self) -> bool:
-        return "grad" in self.zone or self.algo == "grad-only"
+        return "grad" in self.zone or teacher_entry(self.algo).grad_mode is not None
 
     @property
     def logs_grad_norms(self) -> bool:
         """Whether the per-task gradient norms are computed (and logged) in this run."""
         if self.uses_grad or self.grad.log_norms == "on":
             return True
-        return self.grad.log_norms == "auto" and self.algo != "dr"
+        return self.grad.log_norms == "auto" and teacher_entry(self.algo).learns
 
 
 # ucl-dark/paired's per-algorithm settings (its train_scripts/configs/minigrid/*.json), which the

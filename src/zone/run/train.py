@@ -30,8 +30,7 @@ from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME,
                             CheckpointError, MetricsLog, finite_only, load_checkpoint, run_info,
                             save_checkpoint, write_atomic)
-from zone.teachers.dr import DomainRandomisation
-from zone.teachers.paired import PAIREDTeacher
+from zone.teachers.registry import entry as teacher_entry
 from zone import zpd
 from zone.zpd import RejectConfig
 
@@ -45,9 +44,8 @@ def build_curriculum(config: TrainConfig) -> Curriculum:
     """The curriculum a config describes: its world, teacher, students and ZONE techniques."""
     maze = config.maze
     env = Maze(max_steps=maze.max_steps, view_size=maze.view_size)
-    paired = config.has_antagonist
-    teacher = (PAIREDTeacher(maze.height, maze.width, config.paired) if paired
-               else DomainRandomisation(maze.height, maze.width, config.dr))
+    teacher_info = teacher_entry(config.algo)
+    teacher = teacher_info.build(config)
     reject = config.reject
     criterion = config.criterion
     settings = ZoneSettings(
@@ -56,11 +54,12 @@ def build_curriculum(config: TrainConfig) -> Curriculum:
         filter_antagonist=reject.filter_antagonist, filter_teacher=reject.filter_teacher,
         grad_norms=config.logs_grad_norms, grad_weight=config.grad.weight)
     if config.uses_grad:
-        mode = "grad_only" if config.algo == "grad-only" else config.grad.mode
+        mode = teacher_info.grad_mode or config.grad.mode
         settings = dataclasses.replace(settings, grad_mode=mode)
     return Curriculum(env, teacher, make_student(config.student), config.ppo, config.num_levels,
-                      antagonist=paired, zone=settings, clip_regret=config.paired.clip_regret,
-                      new_level_per_episode=not paired and config.dr.new_level_per_episode)
+                      antagonist=teacher_info.antagonist, zone=settings,
+                      clip_regret=config.paired.clip_regret,
+                      new_level_per_episode=getattr(teacher, "new_level_per_episode", False))
 
 
 def _criterion(name: str, reject: RejectConfig):

@@ -1,0 +1,61 @@
+"""Every teacher zone trains, in one table: how to build it from a run's config, whether it
+learns from a reward (so GRAD can pay it), whether it brings PAIRED's antagonist, which ZONE
+variants apply to it, and which algorithm the report compares its variants with.
+
+A new teacher is its module plus one entry here; the config's validation, the run factory
+(``zone.run.train.build_curriculum``) and the report read this table and nothing else.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Optional
+
+from zone.teachers.base import Teacher
+from zone.teachers.dr import DomainRandomisation
+from zone.teachers.paired import PAIREDTeacher
+
+ZONES = ("none", "reject", "grad", "reject+grad")
+
+
+@dataclass(frozen=True)
+class TeacherEntry:
+    """build: ``TrainConfig -> Teacher``. learns: trained on its reward. antagonist: the
+    curriculum trains an antagonist and scores regret. zones: the ZONE variants that apply.
+    base: the algorithm this one's variants are compared with (the report's probability of
+    improvement). grad_mode: a GRAD reward combination the teacher always uses (GRAD-only).
+    why_not: why the variants not in ``zones`` do not apply, for the one-line refusal."""
+
+    build: Callable[[Any], Teacher]
+    learns: bool
+    antagonist: bool
+    zones: tuple[str, ...]
+    base: str
+    grad_mode: Optional[str] = None
+    why_not: str = ""
+
+
+def _dr(config) -> Teacher:
+    return DomainRandomisation(config.maze.height, config.maze.width, config.dr)
+
+
+def _paired(config) -> Teacher:
+    return PAIREDTeacher(config.maze.height, config.maze.width, config.paired)
+
+
+TEACHERS: dict[str, TeacherEntry] = {
+    "dr": TeacherEntry(build=_dr, learns=False, antagonist=False, zones=("none", "reject"),
+                       base="dr", why_not="DR's teacher does not learn, so GRAD has nothing to reward"),
+    "paired": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=ZONES, base="paired"),
+    "grad-only": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=("none", "reject"),
+                              base="paired", grad_mode="grad_only",
+                              why_not="GRAD-only already pays the teacher GRAD alone"),
+}
+ALGOS = tuple(TEACHERS)
+
+
+def entry(algo: str) -> TeacherEntry:
+    """The table's entry for ``algo``; an unknown name stops with the known ones."""
+    if algo not in TEACHERS:
+        raise ValueError(f"unknown algo {algo!r}; expected one of {', '.join(TEACHERS)}")
+    return TEACHERS[algo]
