@@ -35,9 +35,7 @@ from flax import struct
 from flax.training.train_state import TrainState
 
 from zone import ppo, rollout, zpd
-from zone.envs.maze.env import Maze, Observation
-from zone.envs.maze.level import Level
-from zone.envs.maze.solver import solve
+from zone.envs.base import World, add_batch_axes
 from zone.nets import StudentNet
 from zone.teachers.base import Teacher
 
@@ -126,7 +124,8 @@ class Curriculum:
     """Binds a world, a teacher and one or two students into Algorithm 1.
 
     Args:
-        env: the students' world.
+        env: the students' world (``zone.envs.base.World``: the curriculum reads its example
+            observation and task metrics, never its type).
         teacher: proposes levels (``zone.teachers.base.Teacher``).
         net: the student network (the antagonist has the same one).
         ppo_config: the students' PPO settings (``num_steps`` per rollout).
@@ -140,7 +139,7 @@ class Curriculum:
             every level its environment slot played.
     """
 
-    def __init__(self, env: Maze, teacher: Teacher, net: StudentNet, ppo_config: ppo.PPOConfig,
+    def __init__(self, env: World, teacher: Teacher, net: StudentNet, ppo_config: ppo.PPOConfig,
                  num_levels: int, antagonist: bool = False, zone: ZoneSettings = ZoneSettings(),
                  clip_regret: bool = True, new_level_per_episode: bool = False):
         if new_level_per_episode and not hasattr(teacher, "sample_level"):
@@ -158,9 +157,7 @@ class Curriculum:
 
     def init(self, key: jax.Array) -> CurriculumState:
         student_key, teacher_key, run_key = jax.random.split(key, 3)
-        view = self.env.view_size
-        obs = Observation(image=jnp.zeros((1, 1, view, view, 3), jnp.uint8),
-                          agent_dir=jnp.zeros((1, 1), jnp.int32))
+        obs = add_batch_axes(self.env.example_observation(), 1, 1)
 
         def new_student(k):
             params = self.net.init(k, obs, jnp.ones((1, 1), jnp.bool_))
@@ -171,7 +168,7 @@ class Curriculum:
         return CurriculumState(students=students, teacher=self.teacher.init(teacher_key),
                                key=run_key, update=jnp.zeros((), jnp.int32))
 
-    def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Level]:
+    def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Any]:
         """One round of Algorithm 1. Returns the new state, scalar metrics, and the levels."""
         key, propose_key, rollout_key, reject_key, student_key, teacher_key = jax.random.split(state.key, 6)
         k, s = self.num_levels, self.num_students
@@ -254,7 +251,7 @@ class Curriculum:
             **student_metrics("student", protagonist),
             **{f"ppo/{name}": v[PROTAGONIST] for name, v in ppo_metrics.items()},
             **zone_metrics,
-            **level_metrics(levels),
+            **{f"teacher/{name}": v for name, v in self.env.task_metrics(levels).items()},
             **{f"teacher/{name}": v for name, v in teacher_metrics.items()},
         }
         if s > 1:
@@ -308,19 +305,4 @@ def student_metrics(prefix: str, stats: rollout.EpisodeStats) -> dict:
         f"{prefix}/solve_rate": jnp.where(episodes > 0,
                                           (stats.solve_rate * stats.num_episodes).sum() / safe, jnp.nan),
         f"{prefix}/episodes": episodes,
-    }
-
-
-def level_metrics(levels: Level) -> dict:
-    """What the proposed levels look like: walls over interior cells, solvable share, and the
-    mean shortest path over the solvable ones."""
-    solution = jax.vmap(solve)(levels)
-    solvable = solution.solvable
-    return {
-        "teacher/wall_fraction": levels.wall_map.mean(),
-        "teacher/solvable_fraction": solvable.mean(),
-        "teacher/shortest_path": jnp.where(
-            solvable.any(),
-            jnp.where(solvable, solution.path_length, 0).sum() / jnp.maximum(solvable.sum(), 1),
-            jnp.nan),
     }

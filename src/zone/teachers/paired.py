@@ -17,7 +17,8 @@ from flax import struct
 from flax.training.train_state import TrainState
 
 from zone import ppo, rollout, zpd
-from zone.envs.maze.editor import Editor, EditorObservation, to_level
+from zone.envs.base import add_batch_axes
+from zone.envs.maze.editor import Editor, to_level
 from zone.nets import TeacherNetConfig, make_teacher_net
 
 
@@ -52,10 +53,7 @@ class PAIREDTeacher:
         self.net = make_teacher_net(config.net, self.editor.num_cells, self.editor.num_steps)
 
     def init(self, key: jax.Array) -> TrainState:
-        obs = EditorObservation(
-            image=jnp.zeros((1, 1, self.editor.width + 2, self.editor.height + 2, 3), jnp.uint8),
-            time=jnp.zeros((1, 1), jnp.int32),
-            noise=jnp.zeros((1, 1, self.config.noise_dim), jnp.float32))
+        obs = add_batch_axes(self.editor.example_observation(), 1, 1)
         params = self.net.init(key, obs, jnp.ones((1, 1), jnp.bool_))
         return TrainState.create(apply_fn=self.net.apply, params=params,
                                  tx=ppo.make_optimizer(self.config.ppo))

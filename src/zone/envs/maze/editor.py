@@ -21,6 +21,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from zone.envs.base import Box, Discrete
 from zone.envs.maze.env import EMPTY, GOAL, GREEN, GREY, NUM_DIRECTIONS, WALL
 from zone.envs.maze.level import Level
 
@@ -64,6 +65,16 @@ class Editor:
         self.noise_dim = noise_dim
         self.num_cells = height * width
         self.num_steps = num_walls + 2
+        self.action_space = Discrete(self.num_cells)
+        self.observation_space = EditorObservation(
+            image=Box((width + 2, height + 2, 3), 0, 255), time=Discrete(self.num_steps + 1),
+            noise=Box((noise_dim,), 0.0, 1.0))
+
+    def example_observation(self) -> EditorObservation:
+        """A zero observation with the editor's shapes and dtypes (for network initialisation)."""
+        return EditorObservation(
+            image=jnp.zeros((self.width + 2, self.height + 2, 3), jnp.uint8),
+            time=jnp.zeros((), jnp.int32), noise=jnp.zeros((self.noise_dim,), jnp.float32))
 
     def cell_xy(self, cell: jax.Array) -> jax.Array:
         """Cell index -> (x, y) int32."""

@@ -24,6 +24,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from zone.envs.base import Box, Discrete
 from zone.envs.maze.level import Level
 
 # MiniGrid's OBJECT_TO_IDX and COLOR_TO_IDX entries for what a maze holds.
@@ -94,6 +95,19 @@ class Maze:
         self._view_right = vx - centre
         self._view_ahead = view_size - 1 - vy
         self._agent_view_cell = (centre, view_size - 1)
+        self.action_space = Discrete(NUM_ACTIONS)
+        self.observation_space = Observation(image=Box((view_size, view_size, 3), 0, 255),
+                                             agent_dir=Discrete(NUM_DIRECTIONS))
+
+    def example_observation(self) -> Observation:
+        """A zero observation with the world's shapes and dtypes (for network initialisation)."""
+        return Observation(image=jnp.zeros((self.view_size, self.view_size, 3), jnp.uint8),
+                           agent_dir=jnp.zeros((), jnp.int32))
+
+    def task_metrics(self, levels: Level) -> dict:
+        """Wall share, solvable share and mean shortest path of a batch of levels."""
+        from zone.envs.maze.solver import level_metrics  # the solver builds on this module
+        return level_metrics(levels)
 
     def _padded_grid(self, level: Level) -> jax.Array:
         interior = jnp.where(level.wall_map, WALL, EMPTY).astype(jnp.uint8)

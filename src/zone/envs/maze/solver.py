@@ -97,3 +97,18 @@ def optimal_return(solution: Solution, max_steps: int) -> jax.Array:
     n = solution.num_actions
     reachable = solution.solvable & (n <= max_steps)
     return jnp.where(reachable, 1.0 - GOAL_REWARD_DECAY * n / max_steps, 0.0)
+
+
+def level_metrics(levels: Level) -> dict:
+    """What a batch of levels looks like: walls over interior cells, the solvable share, and the
+    mean shortest path over the solvable ones (NaN when none is)."""
+    solution = jax.vmap(solve)(levels)
+    solvable = solution.solvable
+    return {
+        "wall_fraction": levels.wall_map.mean(),
+        "solvable_fraction": solvable.mean(),
+        "shortest_path": jnp.where(
+            solvable.any(),
+            jnp.where(solvable, solution.path_length, 0).sum() / jnp.maximum(solvable.sum(), 1),
+            jnp.nan),
+    }

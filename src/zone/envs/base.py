@@ -1,0 +1,54 @@
+"""The world interface every environment in zone implements (the maze, the editor, and the
+goal worlds to come), so that the curriculum, the learners and the run factory never name a
+particular world.
+
+A world is an object with pure functions over flax ``struct`` pytrees:
+
+- ``reset_to_level(key, task) -> (obs, state)``: start an episode on a task (a maze level, a
+  goal); the editor, whose episode builds a task, has ``reset(key)`` instead.
+- ``step(key, state, action) -> (obs, state, reward, done, info)``: ``info`` holds ``solved``
+  and ``truncated`` (bool) for the episode statistics.
+- ``observation_space`` / ``action_space``: what the networks read and emit (``Discrete`` or
+  ``Box``); ``example_observation()``: one observation with the right shapes and dtypes, zeros,
+  for initialising networks without running the world.
+- ``task_metrics(tasks) -> dict`` of scalars describing a batch of tasks (a maze's wall share
+  and shortest path, a goal's distance), logged under ``teacher/``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import jax
+
+
+@dataclass(frozen=True)
+class Discrete:
+    """Actions (or values) 0 .. n - 1."""
+
+    n: int
+
+
+@dataclass(frozen=True)
+class Box:
+    """Real vectors of ``shape`` in [low, high] (per coordinate, broadcast)."""
+
+    shape: tuple[int, ...]
+    low: float = float("-inf")
+    high: float = float("inf")
+
+
+class World(Protocol):
+    observation_space: Any
+    action_space: Discrete | Box
+
+    def example_observation(self) -> Any: ...
+
+    def step(self, key: jax.Array, state: Any, action: jax.Array): ...
+
+
+def add_batch_axes(obs, *sizes: int):
+    """An observation with leading axes of ``sizes`` (e.g. (1, 1) for a network's (T, B) input),
+    every field broadcast."""
+    return jax.tree_util.tree_map(lambda x: jax.numpy.broadcast_to(x, sizes + x.shape), obs)
