@@ -21,61 +21,55 @@ from zone.zpd import RejectConfig
 # ucl-dark/paired's train_scripts/configs/minigrid/paired.json (the values the paper ran), with
 # the defaults of its arguments.py for every argument that file leaves alone and that acts on
 # the MiniGrid experiment, and the constants of its models and environment. Each entry: the
-# reference's argument and value, and where zone holds it.
-REFERENCE_PAIRED = [
+# reference's argument and value, where zone holds it (one field or several), and zone's value.
+def both(name: str) -> tuple[str, str]:
+    """The students' and the teacher's PPO field of that name (the reference shares them)."""
+    return f"ppo.{name}", f"paired.ppo.{name}"
+
+
+REFERENCE_SETTINGS = [
     # paired.json
-    ("ued_algo", "paired", "algo", "paired"),
-    ("num_processes", 32, "num_levels", 32),
-    ("num_steps", 256, "ppo.num_steps", 256),
-    ("ppo_epoch", 5, "ppo.epochs", 5),
-    ("num_mini_batch", 1, "ppo.minibatches", 1),
-    ("lr", 1e-4, "ppo.learning_rate", 1e-4),
-    ("lr", 1e-4, "paired.ppo.learning_rate", 1e-4),
-    ("gamma", 0.995, "ppo.gamma", 0.995),
-    ("gamma", 0.995, "paired.ppo.gamma", 0.995),
-    ("entropy_coef", 0.0, "ppo.entropy_coef", 0.0),
-    ("adv_entropy_coef", 0.0, "paired.ppo.entropy_coef", 0.0),
-    ("recurrent_hidden_size", 256, "student.lstm_size", 256),
-    ("recurrent_hidden_size", 256, "paired.net.lstm_size", 256),
+    ("ued_algo", "paired", ("algo",), "paired"),
+    ("num_processes", 32, ("num_levels",), 32),
+    ("num_steps", 256, ("ppo.num_steps",), 256),
+    ("ppo_epoch", 5, ("ppo.epochs",), 5),
+    ("num_mini_batch", 1, ("ppo.minibatches",), 1),
+    ("lr", 1e-4, both("learning_rate"), 1e-4),
+    ("gamma", 0.995, both("gamma"), 0.995),
+    ("entropy_coef", 0.0, ("ppo.entropy_coef",), 0.0),
+    ("adv_entropy_coef", 0.0, ("paired.ppo.entropy_coef",), 0.0),
+    ("recurrent_hidden_size", 256, ("student.lstm_size", "paired.net.lstm_size"), 256),
     # handle_timelimits=true: a time-limit cut still ends with value 0 (see zone.ppo), and
     # done is forced at every rollout's last step.
-    ("handle_timelimits", True, "ppo.bootstrap_time_limits", False),
-    ("handle_timelimits", True, "ppo.bootstrap_rollout_end", False),
-    ("handle_timelimits", True, "paired.ppo.bootstrap_time_limits", False),
-    ("handle_timelimits", True, "paired.ppo.bootstrap_rollout_end", False),
+    ("handle_timelimits", True, both("bootstrap_time_limits") + both("bootstrap_rollout_end"), False),
     # arguments.py defaults
-    ("eps", 1e-5, "ppo.adam_eps", 1e-5),
-    ("eps", 1e-5, "paired.ppo.adam_eps", 1e-5),
-    ("gae_lambda", 0.95, "ppo.gae_lambda", 0.95),
-    ("gae_lambda", 0.95, "paired.ppo.gae_lambda", 0.95),
-    ("value_loss_coef", 0.5, "ppo.value_coef", 0.5),
-    ("value_loss_coef", 0.5, "paired.ppo.value_coef", 0.5),
-    ("max_grad_norm", 0.5, "ppo.max_grad_norm", 0.5),
-    ("adv_max_grad_norm", 0.5, "paired.ppo.max_grad_norm", 0.5),
-    ("clip_param", 0.2, "ppo.clip_eps", 0.2),
-    ("clip_param", 0.2, "paired.ppo.clip_eps", 0.2),
-    ("clip_value_loss", True, "ppo.clip_value", True),
-    ("clip_value_loss", True, "paired.ppo.clip_value", True),
-    ("adv_ppo_epoch", 5, "paired.ppo.epochs", 5),
-    ("adv_num_mini_batch", 1, "paired.ppo.minibatches", 1),
-    ("test_interval", 250, "eval.every", 250),
+    ("eps", 1e-5, both("adam_eps"), 1e-5),
+    ("gae_lambda", 0.95, both("gae_lambda"), 0.95),
+    ("value_loss_coef", 0.5, both("value_coef"), 0.5),
+    ("max_grad_norm", 0.5, ("ppo.max_grad_norm",), 0.5),
+    ("adv_max_grad_norm", 0.5, ("paired.ppo.max_grad_norm",), 0.5),
+    ("clip_param", 0.2, both("clip_eps"), 0.2),
+    ("clip_value_loss", True, both("clip_value"), True),
+    ("adv_ppo_epoch", 5, ("paired.ppo.epochs",), 5),
+    ("adv_num_mini_batch", 1, ("paired.ppo.minibatches",), 1),
+    ("test_interval", 250, ("eval.every",), 250),
     # MultiGrid-GoalLastAdversarial-v0: size 15, n_clutter 50, random_z_dim 50, max_steps 250,
     # view 5; DR places round(n_clutter / 2) walls.
-    ("size", 15, "maze.height", 13),
-    ("size", 15, "maze.width", 13),
-    ("n_clutter", 50, "paired.num_walls", 50),
-    ("n_clutter / 2", 25, "dr.num_walls", 25),
-    ("random_z_dim", 50, "paired.noise_dim", 50),
-    ("max_steps", 250, "maze.max_steps", 250),
-    ("agent_view_size", 5, "maze.view_size", 5),
+    ("size", 15, ("maze.height", "maze.width"), 13),
+    ("n_clutter", 50, ("paired.num_walls",), 50),
+    ("n_clutter / 2", 25, ("dr.num_walls",), 25),
+    ("random_z_dim", 50, ("paired.noise_dim",), 50),
+    ("max_steps", 250, ("maze.max_steps",), 250),
+    ("agent_view_size", 5, ("maze.view_size",), 5),
     # util/make_agent.py and models/multigrid_models.py
-    ("student conv_filters", 16, "student.conv_filters", 16),
-    ("student scalar_fc", 5, "student.direction_embedding", 5),
-    ("actor_fc_layers / value_fc_layers", (32, 32), "student.head_size", 32),
-    ("adversary conv_filters", 128, "paired.net.conv_filters", 128),
-    ("adversary scalar_fc", 10, "paired.net.time_embedding", 10),
-    ("actor_fc_layers / value_fc_layers", (32, 32), "paired.net.head_size", 32),
+    ("student conv_filters", 16, ("student.conv_filters",), 16),
+    ("student scalar_fc", 5, ("student.direction_embedding",), 5),
+    ("adversary conv_filters", 128, ("paired.net.conv_filters",), 128),
+    ("adversary scalar_fc", 10, ("paired.net.time_embedding",), 10),
+    ("actor_fc_layers / value_fc_layers", (32, 32), ("student.head_size", "paired.net.head_size"), 32),
 ]
+REFERENCE_PAIRED = [(argument, value, where, expected)
+                    for argument, value, fields, expected in REFERENCE_SETTINGS for where in fields]
 
 # Arguments the reference has and zone leaves at the reference's value by construction (no
 # field): use_gae true (GAE always), normalize_returns / adv_normalize_returns / use_popart false

@@ -36,9 +36,10 @@ from zone.run.train import build_curriculum
 
 # DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics; with
 # the paper preset's new level per episode, and with dcd's one level per rollout.
+_NO_DIAGNOSTICS = {"grad": {"log_norms": "off"}}
 DR_BENCHMARKS = {
-    "dr": {"grad": {"log_norms": "off"}},
-    "dr-dcd": {"grad": {"log_norms": "off"}, "dr": {"new_level_per_episode": False}},
+    "dr": _NO_DIAGNOSTICS,
+    "dr-dcd": {**_NO_DIAGNOSTICS, "dr": {"new_level_per_episode": False}},
 }
 # The PAIRED variants ``zone bench`` times, as config overrides of the paper configuration.
 PAIRED_BENCHMARKS = {

@@ -105,17 +105,15 @@ class Bench:
 
 
 def _train(argv: list[str]) -> int:
-    from zone.run.config import ALGOS, PRESETS, preset
+    from zone.run.config import PRESETS, preset
 
     preset_name = _take_option(argv, "--preset", "paper")
     if preset_name not in PRESETS:
         return _fail(f"unknown preset {preset_name!r}; known: {', '.join(PRESETS)}")
     # The preset depends on the algorithm (the reference trains DR's students with entropy 0.1),
-    # so --algo is read first; tyro then parses it again with everything else.
+    # so --algo is read first (an unknown one stops in the preset's validation); tyro then
+    # parses it again with everything else.
     algo = _option_value(argv, "--algo", "dr")
-    if algo not in ALGOS:
-        return _fail(f"unknown algo {algo!r}; expected one of {', '.join(ALGOS)}")
-
     args = tyro.cli(Train, default=Train(config=preset(preset_name, algo)), args=argv,
                     prog=f"zone train [--preset {'|'.join(PRESETS)}]")
     enable_compilation_cache()

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 from flax import struct
 from flax.training.train_state import TrainState
 
-from zone import ppo, rollout, zpd
+from zone import ppo, rollout, tree, zpd
 from zone.envs.base import World, add_batch_axes
 from zone.nets import StudentNet
 from zone.teachers.base import Teacher
@@ -207,7 +207,8 @@ class Curriculum:
         everything = jnp.arange(k)
         indices = jnp.broadcast_to(everything, (s, k))
         train = jnp.ones((s,), jnp.bool_)
-        teacher_indices, teacher_trained = everything, jnp.bool_(True)
+        # Whether the teacher trains: None when nothing can skip it (no masking in the program).
+        teacher_indices, teacher_trained = everything, None
         if self.zone.criterion is not None:
             accept = self.zone.criterion(scores)
             scores = scores.replace(accept=accept)
@@ -230,10 +231,11 @@ class Curriculum:
         # Train the students.
         new_students, ppo_metrics = jax.vmap(self._train_student)(
             jax.random.split(student_key, s), students, trajectories, ends, indices)
-        students = jax.tree_util.tree_map(
-            lambda new, old: jnp.where(train.reshape((s,) + (1,) * (new.ndim - 1)), new, old),
-            new_students, students)
-        ppo_metrics = {name: jnp.where(train, v, jnp.nan) for name, v in ppo_metrics.items()}
+        if self.zone.reject:
+            students = tree.where(train, new_students, students)
+            ppo_metrics = tree.where(train, ppo_metrics, nan_like(ppo_metrics))
+        else:
+            students = new_students
 
         # Train the teacher, with GRAD's reward where it is on.
         teacher_reward = self.teacher.reward(scores)
@@ -241,11 +243,10 @@ class Curriculum:
             teacher_reward = zpd.teacher_reward(teacher_reward, scores.grad_norms,
                                                 self.zone.grad_mode, self.zone.grad_weight)
         scores = scores.replace(teacher_reward=teacher_reward, teacher_indices=teacher_indices)
-        new_teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
-        teacher = jax.tree_util.tree_map(lambda new, old: jnp.where(teacher_trained, new, old),
-                                         new_teacher, state.teacher)
-        teacher_metrics = {name: jnp.where(teacher_trained, v, jnp.nan)
-                           for name, v in teacher_metrics.items()}
+        teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
+        if teacher_trained is not None:
+            teacher = tree.where(teacher_trained, teacher, state.teacher)
+            teacher_metrics = tree.where(teacher_trained, teacher_metrics, nan_like(teacher_metrics))
 
         metrics = {
             **student_metrics("student", protagonist),
@@ -293,6 +294,11 @@ class Curriculum:
 
         state, (metrics, levels) = jax.lax.scan(body, state, None, length=num_updates)
         return state, metrics, jax.tree_util.tree_map(lambda x: x[-1], levels)
+
+
+def nan_like(metrics: dict) -> dict:
+    """NaN for every metric: what a skipped learner reports (left out of the logs)."""
+    return {name: jnp.full(jnp.shape(v), jnp.nan) for name, v in metrics.items()}
 
 
 def student_metrics(prefix: str, stats: rollout.EpisodeStats) -> dict:

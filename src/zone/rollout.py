@@ -15,6 +15,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
+from zone import tree
 from zone.envs.maze.env import Maze
 from zone.envs.maze.level import Level
 from zone.lstm import LSTMCarry
@@ -109,9 +110,7 @@ def _with_new_levels(step_env: Callable, env: Maze, next_level: Callable) -> Cal
         level_keys = jax.vmap(lambda k: jax.random.fold_in(k, NEW_LEVEL_STREAM))(keys)
         fresh_obs, fresh_state = jax.vmap(env.reset_to_level)(
             level_keys, jax.vmap(next_level)(level_keys))
-        pick = lambda new, old: jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), new, old)
-        obs = jax.tree_util.tree_map(pick, fresh_obs, obs)
-        state = jax.tree_util.tree_map(pick, fresh_state, state)
+        obs, state = tree.where(done, (fresh_obs, fresh_state), (obs, state))
         return obs, state, reward, done, info
 
     return step

@@ -161,12 +161,12 @@ def group_colours(groups: list[Group]) -> dict[str, str]:
     appears once and no two bases share them (paired and dr each black otherwise), else the
     default cycle by the group's place in the report."""
     variants = [g.variant for g in groups]
-    bases = {v.split("+")[0] for v in variants if v != "grad-only"}
+    bases = {v.partition("+")[0] for v in variants if v != "grad-only"}
     if len(set(variants)) == len(variants) and len(bases) <= 1:
-        def paper(variant):
-            return PAPER_COLOURS["grad-only" if variant == "grad-only"
-                                 else variant[len(variant.split("+")[0]):]]
-        return {g.name: paper(g.variant) for g in groups}
+        def zone_part(variant):
+            _, plus, techniques = variant.partition("+")
+            return variant if variant == "grad-only" else plus + techniques
+        return {g.name: PAPER_COLOURS[zone_part(g.variant)] for g in groups}
     return {g.name: f"C{i % 10}" for i, g in enumerate(groups)}
 
 

@@ -122,13 +122,11 @@ class TrainConfig:
     def criterion(self) -> str | None:
         """The difficulty criterion this run evaluates (REJECT on or not): regret, success or
         return; None for DR with a new level per episode, where no level is played twice."""
-        if self.reject.criterion != "auto":
-            name = self.reject.criterion
-        else:
-            name = "regret" if self.has_antagonist else "success"
         if self.algo == "dr" and self.dr.new_level_per_episode:
             return None
-        return name
+        if self.reject.criterion != "auto":
+            return self.reject.criterion
+        return "regret" if self.has_antagonist else "success"
 
     @property
     def variant(self) -> str:
