@@ -1,7 +1,10 @@
-"""Speed of the ant worlds (zone.envs.goals): environment steps per second with random actions for
-the native backend at 64 and 1,024 environments and MJX at 64, the native backend with a jitted
-JAX policy (MLP 64x64 tanh, Gaussian sampling) choosing every action, and mujoco.rollout's bare
-stepping (state only, no observation) as the floor the native backend is measured against.
+"""Speed of the ant worlds (zone.envs.goals): environment steps per second of the native backend's
+host stepping alone (``NativeBatch.advance``, random actions) at 64 and 1,024 environments; the
+native world in the student's rollout as training runs it (``rollout.collect_on_tasks``, one
+compiled scan with the Goal GAN student's Gaussian MLP policy 64x64 tanh choosing every action)
+at 64, 200 (the paper's 100,000-step batches of 500-step episodes) and 1,024 environments; MJX
+at 64; and mujoco.rollout's bare stepping (state only, no observation) as the floor the native
+backend is measured against.
 
     python benchmarks/ant_speed.py [--seconds 5] [--no-mjx]
 """
@@ -16,15 +19,17 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import rollout
+from mujoco import rollout as mujoco_rollout
 
+from zone import rollout
 from zone.bench import machine
 from zone.envs.goals.ant import ANT_TASKS, build_model
 from zone.envs.goals.native import AntNative
+from zone.mlp import GaussianMLPPolicy
 
-POLICY_HIDDEN = (64, 64)  # Goal GAN's GaussianMLPPolicy, hidden_sizes=(64, 64), tanh
 MJX_ENVS = 64
 MJX_STEPS = 50
+ROLLOUT_STEPS = 100
 TASK = "ant"
 
 
@@ -44,63 +49,36 @@ def goals_for(num_envs: int, rng: np.random.Generator) -> np.ndarray:
 
 
 def native_random(num_envs: int, seconds: float) -> float:
-    env = AntNative(TASK, num_envs=num_envs, replay=True)
+    """The host's batched stepping alone: ``NativeBatch.advance`` on its own output."""
+    world = AntNative(TASK)
     rng = np.random.default_rng(0)
-    env.reset(goals_for(num_envs, rng))
-    actions = rng.uniform(-1, 1, (64, num_envs, env.model.nu))
+    bits = np.tile(np.asarray(world.reset_to_level(None, np.zeros(2))[1].physics), (num_envs, 1))
+    controls = rng.uniform(-150, 150, (64, num_envs, world.model.nu))
     counter = iter(range(10 ** 12))
 
     def step():
-        env.step(actions[next(counter) % len(actions)])
+        nonlocal bits
+        bits, _ = world.host.advance(bits, controls[next(counter) % len(controls)])
         return num_envs
 
-    rate = timed_steps(step, seconds)
-    env.close()
-    return rate
+    return timed_steps(step, seconds)
 
 
-def mlp_policy(obs_dim: int, action_dim: int):
-    """A jitted Gaussian MLP policy: (params, key, obs (B, obs_dim)) -> (actions, key)."""
-    sizes = (obs_dim,) + POLICY_HIDDEN + (action_dim,)
-    keys = jax.random.split(jax.random.key(0), len(sizes) - 1)
-    params = [(jax.random.normal(k, (n_in, n_out)) / np.sqrt(n_in), jnp.zeros(n_out))
-              for k, n_in, n_out in zip(keys, sizes[:-1], sizes[1:])]
-
-    @jax.jit
-    def act(params, key, obs):
-        hidden = obs
-        for weight, bias in params[:-1]:
-            hidden = jnp.tanh(hidden @ weight + bias)
-        mean = hidden @ params[-1][0] + params[-1][1]
-        key, noise_key = jax.random.split(key)
-        return mean + jax.random.normal(noise_key, mean.shape), key
-
-    return params, act
-
-
-def native_with_policy(num_envs: int, seconds: float) -> tuple[float, float, float]:
-    """(environment steps/s, ms per batched env step, ms per policy call)."""
-    env = AntNative(TASK, num_envs=num_envs, replay=True)
-    obs = env.reset(goals_for(num_envs, np.random.default_rng(0)))
-    params, act = mlp_policy(obs.shape[1], env.model.nu)
-    carry = {"key": jax.random.key(1), "obs": obs, "env": 0.0, "policy": 0.0}
+def native_with_policy(num_envs: int, seconds: float) -> float:
+    """The student's rollout: ``collect_on_tasks`` over the native world, policy in the loop."""
+    world = AntNative(TASK)
+    net = GaussianMLPPolicy(world.action_space.shape[0])
+    params = net.init(jax.random.key(0), world.example_observation()[None, None])
+    goals = jnp.asarray(goals_for(num_envs, np.random.default_rng(0)), jnp.float32)
+    collect = jax.jit(lambda key: rollout.collect_on_tasks(
+        key, world, net.apply, params, (), goals, ROLLOUT_STEPS)[0].rewards.sum())
+    counter = iter(range(10 ** 12))
 
     def step():
-        start = time.perf_counter()
-        actions, carry["key"] = act(params, carry["key"], carry["obs"])
-        actions = np.asarray(actions)
-        middle = time.perf_counter()
-        carry["obs"] = env.step(actions)[0]
-        carry["policy"] += middle - start
-        carry["env"] += time.perf_counter() - middle
-        return num_envs
+        collect(jax.random.key(next(counter))).block_until_ready()
+        return num_envs * ROLLOUT_STEPS
 
-    step()
-    carry["env"] = carry["policy"] = 0.0
-    rate = timed_steps(step, seconds)
-    calls = rate * (carry["env"] + carry["policy"]) / num_envs
-    env.close()
-    return rate, 1e3 * carry["env"] / calls, 1e3 * carry["policy"] / calls
+    return timed_steps(step, seconds)
 
 
 def rollout_floor(num_envs: int, seconds: float) -> float:
@@ -120,7 +98,7 @@ def rollout_floor(num_envs: int, seconds: float) -> float:
     controls = np.random.default_rng(0).uniform(-150, 150, (64, num_envs, 1, model.nu))
     models = [model] * num_envs
     counter = iter(range(10 ** 12))
-    with rollout.Rollout(nthread=nthread) as runner:
+    with mujoco_rollout.Rollout(nthread=nthread) as runner:
         def step():
             runner.rollout(models, datas, states, controls[next(counter) % len(controls)],
                            nstep=1, state=out, sensordata=sensors, skip_checks=True)
@@ -171,12 +149,11 @@ def main():
     args = parser.parse_args()
     print(f"machine: {machine()}; mujoco {mujoco.__version__}")
     for num_envs in (64, 1024):
-        print(f"native, random actions, {num_envs:5d} envs: "
+        print(f"native host stepping, random actions, {num_envs:5d} envs: "
               f"{native_random(num_envs, args.seconds):9,.0f} steps/s")
-    for num_envs in (64, 1024):
-        rate, env_ms, policy_ms = native_with_policy(num_envs, args.seconds)
-        print(f"native + jitted MLP policy, {num_envs:5d} envs: {rate:9,.0f} steps/s "
-              f"(per batched step: env {env_ms:.2f} ms, policy {policy_ms:.2f} ms)")
+    for num_envs in (64, 200, 1024):
+        print(f"native world, student rollout (policy in the loop), {num_envs:5d} envs: "
+              f"{native_with_policy(num_envs, args.seconds):9,.0f} steps/s")
     for num_envs in (64, 1024):
         print(f"mujoco.rollout floor (state only), {num_envs:5d} envs: "
               f"{rollout_floor(num_envs, args.seconds):9,.0f} steps/s")

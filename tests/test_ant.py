@@ -13,6 +13,7 @@ import pytest
 
 from zone.envs.goals import maps
 from zone.envs.goals.ant import ANT_TASKS, AntMJX, build_model, episode_outcome
+from zone.envs.base import with_new_episodes
 from zone.envs.goals.native import AntNative
 
 QPOS, QVEL = slice(0, 15), slice(15, 29)
@@ -51,19 +52,36 @@ def test_model_has_the_reference_parameters():
     np.testing.assert_array_equal(model.dof_armature, [0] * 6 + [1] * 8)
 
 
+def native_reset(world, goals):
+    """vmapped reset: (obs (B, obs_dim), state)."""
+    goals = jnp.asarray(goals, jnp.float32)
+    return jax.vmap(world.reset_to_level)(jax.random.split(jax.random.key(0), len(goals)), goals)
+
+
+def native_step(world, state, actions):
+    """vmapped step of a batch: (obs, state, reward, done, solved, truncated)."""
+    keys = jax.random.split(jax.random.key(0), len(actions))
+    obs, state, reward, done, info = jax.vmap(world.step)(keys, state,
+                                                          jnp.asarray(actions, jnp.float32))
+    return obs, state, reward, done, info["solved"], info["truncated"]
+
+
+def native_set_state(world, state, qpos, qvel):
+    return jax.vmap(world.set_state)(state, jnp.asarray(qpos), jnp.asarray(qvel))
+
+
 def test_observation_layout_matches_the_reference():
     # ant_target_env.AntEnv.get_current_obs: qpos[:-2] (15: the free joint 7, 8 hinges; the
     # goal marker's 2 slide joints dropped), qvel[:-2] (14), clip(cfrc_ext) of 15 bodies (world,
     # torso, 4 x 3 leg bodies, the marker) x 6 = 90, torso xmat 9, torso com_subtree 3: 131.
     # GoalExplorationEnv appends obs[-3:-1] (append_transformed_obs, the free Ant only) and the
     # goal: 131 + 2 + 2 = 135 (ant_gan_algo.py); 131 + 2 = 133 (maze_ant_gan_algo.py).
-    env = AntNative("ant", num_envs=2, nthread=1)
-    maze = AntNative("ant-maze", num_envs=1, nthread=1)
+    env, maze = AntNative("ant", nthread=1), AntNative("ant-maze", nthread=1)
     assert env.observation_space.shape == (135,)
     assert maze.observation_space.shape == (133,)
     assert env.action_space.low == -1.0 and env.action_space.high == 1.0
     goals = np.array([[1.5, -2.0], [0.0, 3.0]])
-    obs = env.reset(goals)
+    obs, _ = native_reset(env, goals)
     data = mujoco.MjData(env.model)
     data.qpos[:] = START_QPOS
     mujoco.mj_forward(env.model, data)
@@ -74,61 +92,106 @@ def test_observation_layout_matches_the_reference():
                                data.subtree_com[torso, :2], goals[0]])
     np.testing.assert_allclose(obs[0], expected, rtol=1e-6, atol=1e-7)
     np.testing.assert_array_equal(obs[1, -2:], goals[1])
-    assert maze.reset(goals[:1])[0, -2:].tolist() == goals[0].tolist()
+    np.testing.assert_array_equal(env.achieved(obs), np.tile(data.subtree_com[torso, :2], (2, 1))
+                                  .astype(np.float32))
+    assert native_reset(maze, goals[:1])[0][0, -2:].tolist() == goals[0].tolist()
+
+
+# Actions whose controls are exact in float32 (multiples of 75 within +-150, and beyond the
+# range, clipped), so that the world's float32 scaling gives MuJoCo the reference's controls.
+EXACT_ACTIONS = np.array([-1.5, -1.0, -0.5, 0.0, 0.5, 1.0, 1.5])
+
+
+def native_rollout(world, goals, actions):
+    """A scan of vmapped steps from a reset: the per-step (obs, state) after each step."""
+    @jax.jit
+    def run(goals, actions):
+        _, state = native_reset(world, goals)
+
+        def step(state, step_actions):
+            obs, state, *_ = native_step(world, state, step_actions)
+            return state, (obs, state)
+
+        return jax.lax.scan(step, state, actions)[1]
+
+    return run(jnp.asarray(goals, jnp.float32), jnp.asarray(actions, jnp.float32))
 
 
 def test_native_step_is_mujoco_step_then_forward():
-    env = AntNative("ant", num_envs=3, nthread=2)
-    env.reset(np.zeros((3, 2)))
-    reference = [mujoco.MjData(env.model) for _ in range(3)]
-    for data in reference:
+    # Bit for bit: the world's float64 state after each step is MuJoCo's mj_step from the same
+    # state and control, the observation its forward pass (float32).
+    env = AntNative("ant", nthread=2)
+    actions = np.random.default_rng(0).choice(EXACT_ACTIONS, (20, 3, 8))
+    obs, states = native_rollout(env, np.zeros((3, 2)), actions)
+    qpos, qvel = env.qpos_qvel(states)
+    torso = env.model.body("torso").id
+    for i in range(3):
+        data = mujoco.MjData(env.model)
         data.qpos[:] = START_QPOS
-    actions = np.random.default_rng(0).uniform(-1.2, 1.2, (20, 3, 8))
-    for step_actions in actions:
-        obs = env.step(step_actions)[0]
-        for i, data in enumerate(reference):
-            data.ctrl[:] = np.clip(CTRL_LIMIT * step_actions[i], -CTRL_LIMIT, CTRL_LIMIT)
+        for t in range(20):
+            data.ctrl[:] = np.clip(CTRL_LIMIT * actions[t, i], -CTRL_LIMIT, CTRL_LIMIT)
             mujoco.mj_step(env.model, data)
-            np.testing.assert_allclose(obs[i, QPOS], data.qpos, rtol=1e-6, atol=1e-6)
-            np.testing.assert_allclose(obs[i, QVEL], data.qvel, rtol=1e-6, atol=1e-5)
+            np.testing.assert_array_equal(qpos[t, i], data.qpos)
+            np.testing.assert_array_equal(qvel[t, i], data.qvel)
             mujoco.mj_forward(env.model, data)
-            np.testing.assert_allclose(obs[i, COM], data.subtree_com[1], rtol=1e-6, atol=1e-6)
-    env.close()
+            np.testing.assert_array_equal(obs[t, i, COM], data.subtree_com[torso]
+                                          .astype(np.float32))
+
+
+def test_native_steps_do_not_depend_on_the_pool():
+    # The pool's MjData hold whatever their last batch left: a batch stepped after a different
+    # one (other goals, more environments, its rows in another order) gives the same bits.
+    env = AntNative("ant", nthread=2)
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (15, 3, 8))
+    goals = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]])
+    first = native_rollout(env, goals, actions)
+    native_rollout(env, rng.uniform(-3, 3, (5, 2)), rng.uniform(-1, 1, (15, 5, 8)))
+    again = native_rollout(env, goals, actions)
+    order = np.array([2, 0, 1])
+    permuted = native_rollout(env, goals[order], actions[:, order])
+    for a, b, c in zip(jax.tree_util.tree_leaves(first), jax.tree_util.tree_leaves(again),
+                       jax.tree_util.tree_leaves(permuted)):
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(np.asarray(a)[:, order], c)
 
 
 def test_termination_success_and_truncation_native():
     task = dataclasses.replace(ANT_TASKS["ant"], horizon=3)
-    env = AntNative(task, num_envs=5, nthread=1)
+    env = AntNative(task, nthread=1)
     goals = np.array([[3.0, 0.0], [3.0, 0.0], [0.0, 3.0], [0.0, -3.0], [-3.0, 0.0]])
-    env.reset(goals)
+    _, state = native_reset(env, goals)
     qpos, qvel = np.tile(START_QPOS, (5, 1)), np.zeros((5, 14))
     qpos[0, :2] = [2.6, 0.0]   # 0.4 from its goal: within eps 0.5
     qpos[1, :2] = [2.4, 0.0]   # 0.6 from its goal
     qpos[2, 2] = 1.5           # torso above 1.0
     qvel[3, 0] = np.nan        # non-finite
-    env.set_state(qpos, qvel)
-    obs, reward, done, solved, truncated = env.step(np.zeros((5, 8)))
+    _, state = native_set_state(env, state, qpos, qvel)
+    _, state, reward, done, solved, truncated = native_step(env, state, np.zeros((5, 8)))
     assert solved.tolist() == [True, False, False, False, False]
     assert reward.tolist() == [1.0, 0.0, 0.0, 0.0, 0.0]
     assert done.tolist() == [True, False, True, True, False]
     assert not truncated.any()
     for _ in range(2):
-        _, reward, done, solved, truncated = env.step(np.zeros((5, 8)))
+        _, state, reward, done, solved, truncated = native_step(env, state, np.zeros((5, 8)))
     # The horizon of 3 cuts the episodes that nothing else ended, with reward 0.
     assert truncated.tolist() == [False, True, False, False, True]
-    assert done[[1, 4]].all() and reward[[1, 4]].tolist() == [0.0, 0.0]
+    assert done[np.array([1, 4])].all() and reward[np.array([1, 4])].tolist() == [0.0, 0.0]
 
 
 def test_replay_restarts_ended_episodes_on_their_goal():
     task = dataclasses.replace(ANT_TASKS["ant"], horizon=2)
-    env = AntNative(task, num_envs=2, nthread=1, replay=True)
-    goals = np.array([[4.0, 0.0], [0.0, 4.0]])
-    first = env.reset(goals).copy()
-    env.step(np.full((2, 8), 0.5))
-    obs, _, done, _, truncated = env.step(np.full((2, 8), 0.5))
-    assert done.all() and truncated.all()
+    env = AntNative(task, nthread=1)
+    goals = jnp.array([[4.0, 0.0], [0.0, 4.0]])
+    first, state = native_reset(env, goals)
+    step = jax.vmap(with_new_episodes(env))
+    keys = jax.random.split(jax.random.key(0), 2)
+    _, state, *_ = step(keys, state, jnp.full((2, 8), 0.5))
+    obs, state, _, done, info = step(keys, state, jnp.full((2, 8), 0.5))
+    assert done.all() and info["truncated"].all()
     np.testing.assert_array_equal(obs, first)
-    assert env.time.tolist() == [0, 0]
+    assert state.time.tolist() == [0, 0]
+    np.testing.assert_array_equal(state.goal, goals)
 
 
 def test_episode_rule_boundaries():
@@ -155,18 +218,18 @@ def test_episode_rule_boundaries():
 
 
 def test_maze_goal_must_be_feasible():
-    env = AntNative("ant-maze", num_envs=2, nthread=1)
+    env = AntNative("ant-maze", nthread=1)
     layout = maps.get("u-maze")
     # The ant 0.1 above the start, both goals within eps 1 of it: one in the wall block above
     # the start cell, one in free space.
     goals = np.array([[0.0, 1.05], [0.5, 0.5]])
     assert not bool(layout.feasible(jnp.asarray(goals[0])))
     assert bool(layout.feasible(jnp.asarray(goals[1])))
-    env.reset(goals)
+    _, state = native_reset(env, goals)
     qpos = np.tile(START_QPOS, (2, 1))
     qpos[:, 1] = 0.1
-    env.set_state(qpos, np.zeros((2, 14)))
-    _, reward, done, solved, _ = env.step(np.zeros((2, 8)))
+    _, state = native_set_state(env, state, qpos, np.zeros((2, 14)))
+    _, _, reward, done, solved, _ = native_step(env, state, np.zeros((2, 8)))
     assert solved.tolist() == [False, True] and done.tolist() == [False, True]
 
 
@@ -178,12 +241,15 @@ def test_maze_ant_cannot_walk_through_a_wall():
     assert wall_face == 1.0
     reach = {}
     for task in ("ant-maze", "ant"):
-        env = AntNative(task, num_envs=1, nthread=1)
-        env.reset(np.array([[0.0, 4.0]]))
+        env = AntNative(task, nthread=1)
+        _, state = native_reset(env, np.array([[0.0, 4.0]]))
         qvel = np.zeros((1, 14))
         qvel[0, 1] = 6.0
-        env.set_state(START_QPOS[None], qvel)
-        com_y = [env.step(np.zeros((1, 8)))[0][0, COM][1] for _ in range(60)]
+        _, state = native_set_state(env, state, START_QPOS[None], qvel)
+        com_y = []
+        for _ in range(60):
+            obs, state, *_ = native_step(env, state, np.zeros((1, 8)))
+            com_y.append(float(obs[0, COM][1]))
         reach[task] = max(com_y)
     assert reach["ant-maze"] < wall_face
     assert reach["ant"] > wall_face + 1.0
@@ -197,7 +263,7 @@ def test_task_settings_and_coverage_goals():
     assert grid.shape == (100, 2)
     np.testing.assert_allclose(np.unique(grid[:, 0]), np.arange(-4.5, 5.0, 1.0))
     assert maze.coverage_goals().shape == (7 * 16, 2)
-    metrics = AntNative("ant-maze", num_envs=1, nthread=1).task_metrics(
+    metrics = AntNative("ant-maze", nthread=1).task_metrics(
         np.array([[2.4, 3.2], [0.0, 2.0]]))
     assert float(metrics["goal_distance"]) == pytest.approx(3.0)
     assert float(metrics["goal_feasible"]) == 0.5
@@ -225,16 +291,17 @@ def test_mjx_matches_native_step_by_step():
                                horizon=20)
     goals = np.array([[0.3, 0.0], [0.0, 2.0], [-2.0, 0.0], [0.0, -2.0]])
     actions = np.random.default_rng(1).uniform(-1, 1, (num_steps, num_envs, 8))
-    env = AntNative(task, num_envs=num_envs, nthread=1)
-    first = env.reset(goals).copy()
+    env = AntNative(task, nthread=1)
+    first, state = native_reset(env, goals)
     qpos, qvel = np.tile(START_QPOS, (num_envs, 1)), np.zeros((num_envs, 14))
     qvel[1, :3] = [0.5, -0.5, 0.5]
-    before = env.set_state(qpos, qvel).copy()
+    before, state = native_set_state(env, state, qpos, qvel)
     states, outputs = [], []
     for t in range(num_steps):
-        states.append(before)
-        outputs.append([x.copy() for x in env.step(actions[t])])
-        before = outputs[-1][0]
+        states.append(np.asarray(before))
+        obs, state, *flags = native_step(env, state, actions[t])
+        outputs.append([np.asarray(x) for x in (obs, *flags)])
+        before = obs
     native_obs, reward, done, solved, truncated = (np.stack(x) for x in zip(*outputs))
     assert solved[0, 0] and truncated[-1].any() and not truncated[:19].any()
 

@@ -119,7 +119,7 @@ def test_steps_per_update_counts_every_kind_of_episode():
 def test_goalgan_with_grad_is_refused_in_one_line():
     with pytest.raises(ValueError, match="GRAD has nothing to reward"):
         replace_nested(preset("paper", "goalgan"), {"zone": "grad"})
-    with pytest.raises(ValueError, match="runs on --world point-umaze or point-spiral"):
+    with pytest.raises(ValueError, match="runs on --world point-umaze, point-spiral, ant or ant-maze"):
         replace_nested(TrainConfig(), {"algo": "goalgan"})
 
 

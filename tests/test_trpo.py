@@ -385,7 +385,8 @@ def test_trpo_learns_to_reach_a_target():
     def iteration(key, params, baseline):
         rollout_key, update_key = jax.random.split(key)
         obs, actions, rewards, done = rollout(rollout_key, params)
-        advantages, baseline = trpo.process_samples(baseline, obs, rewards, done, None, config)
+        advantages, baseline = trpo.process_samples(baselines.LinearBaseline(4), baseline, obs,
+                                                    rewards, done, None, config)
         batch = trpo.make_batch(obs, actions, advantages, done=done)
         params, metrics = trpo.update(update_key, params, policy.apply, batch, config)
         return params, baseline, rewards.sum() / done.sum(), metrics

@@ -21,6 +21,11 @@
 - goalgan, goalgan+reject: Goal GAN's outer iteration at the paper configuration on the point
   U-maze (5 TRPO steps of 20,000 student steps, 300 goals, 300 GAN iterations): seconds per
   iteration and student steps/s, and the paper run's 299 iterations at that rate.
+- ant: the free Ant student's rollout at the paper configuration (200 environments x 500 steps,
+  native MuJoCo, policy in the loop); ``benchmarks/ant_speed.py`` has the other ant figures.
+- goalgan-ant: Goal GAN's outer iteration on the free Ant at the paper configuration (5 TRPO
+  steps of 100,000 steps, 450,000 labelling steps, 250 GAN iterations): minutes, not in the
+  default list.
 """
 
 from __future__ import annotations
@@ -37,7 +42,7 @@ from zone.envs.maze.editor import Editor
 from zone.envs.maze.env import NUM_ACTIONS, Maze
 from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
 from zone.run.config import TrainConfig, preset, replace_nested
-from zone.run.train import build_curriculum
+from zone.run.train import build_curriculum, updates_for
 
 # DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics; with
 # the paper preset's new level per episode, and with dcd's one level per rollout.
@@ -302,14 +307,20 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
         results["point_student_rollout"] = goal_rollout_rate(preset("paper", "goalgan"))
         print(f"point U-maze, student rollout (100 envs x 200 steps, policy in the loop): "
               f"{results['point_student_rollout']:10,.0f} steps/s")
-    for name in ("goalgan", "goalgan+reject"):
+    if "ant" in what:
+        results["ant_student_rollout"] = goal_rollout_rate(preset("paper", "goalgan", "ant"))
+        print(f"free Ant, student rollout (200 envs x 500 steps, native, policy in the loop): "
+              f"{results['ant_student_rollout']:10,.0f} steps/s")
+    for name, world in (("goalgan", None), ("goalgan+reject", None), ("goalgan-ant", "ant")):
         if name not in what:
             continue
-        config = replace_nested(preset("paper", "goalgan"), {"zone": name.partition("+")[2] or "none"})
+        config = replace_nested(preset("paper", "goalgan", world),
+                                {"zone": name.partition("+")[2] or "none"})
+        iterations = updates_for(config)
         sps, seconds, _ = training_rate(config, updates)
         results.update({f"{name}_sps": sps, f"{name}_seconds_per_update": seconds})
         print(f"{name + ', paper config:':30s}{sps:10,.0f} student steps/s ({seconds:.2f} s per "
-              f"outer iteration; 299 iterations: {299 * seconds / 60:.1f} min)")
+              f"outer iteration; {iterations} iterations: {iterations * seconds / 60:.1f} min)")
     if "paired" in what and "paired+reject+grad" in what:
         overhead = results["paired+reject+grad_seconds_per_update"] / results["paired_seconds_per_update"] - 1
         results["reject_grad_overhead"] = overhead

@@ -100,9 +100,10 @@ class Bench:
     """Measure speed on this machine (paper configuration: 32 envs x 256 steps, LSTM 256)."""
 
     what: tuple[Literal["matmul", "env", "lstm", "dr", "dr-dcd", "paired", "paired+reject+grad",
-                        "seeds", "point", "goalgan", "goalgan+reject"], ...] = (
+                        "seeds", "point", "goalgan", "goalgan+reject", "ant", "goalgan-ant"],
+                ...] = (
         "matmul", "env", "lstm", "dr", "dr-dcd", "paired", "paired+reject+grad", "seeds", "point",
-        "goalgan", "goalgan+reject")
+        "goalgan", "goalgan+reject", "ant")
     updates: int = 3
     """timed training updates (after one warm-up chunk)"""
 
@@ -113,11 +114,12 @@ def _train(argv: list[str]) -> int:
     preset_name = _take_option(argv, "--preset", "paper")
     if preset_name not in PRESETS:
         return _fail(f"unknown preset {preset_name!r}; known: {', '.join(PRESETS)}")
-    # The preset depends on the algorithm (the reference trains DR's students with entropy 0.1),
-    # so --algo is read first (an unknown one stops in the preset's validation); tyro then
+    # The preset depends on the algorithm (the reference trains DR's students with entropy 0.1)
+    # and the world (the ants' students), so --algo and --world are read first (an unknown one stops in the preset's validation); tyro then
     # parses it again with everything else.
     algo = _option_value(argv, "--algo", "dr")
-    args = tyro.cli(Train, default=Train(config=preset(preset_name, algo)), args=argv,
+    world = _option_value(argv, "--world", None)
+    args = tyro.cli(Train, default=Train(config=preset(preset_name, algo, world)), args=argv,
                     prog=f"zone train [--preset {'|'.join(PRESETS)}]")
     enable_compilation_cache()
     from zone.evaluate import print_eval_table

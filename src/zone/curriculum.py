@@ -161,7 +161,7 @@ class Curriculum:
         obs = add_batch_axes(self.env.example_observation(), 1, 1)
 
         def new_student(k):
-            return self.learner.init(self.net.init(k, obs, jnp.ones((1, 1), jnp.bool_)))
+            return self.learner.init(k, self.net.init(k, obs, jnp.ones((1, 1), jnp.bool_)))
 
         students = jax.vmap(new_student)(jax.random.split(student_key, self.num_students))
         return CurriculumState(students=students, teacher=self.teacher.init(teacher_key),

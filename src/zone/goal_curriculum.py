@@ -151,7 +151,10 @@ class GoalCurriculum:
         if self.settings.pretrain_states:
             visited = self.visited_states(states_key, params, self.settings.pretrain_states)
             teacher, _ = self.teacher.pretrain(pretrain_key, teacher, visited)
-        return GoalCurriculumState(student=self.learner.init(params), teacher=teacher,
+        # The learner's own randomness (an MLP baseline's weights) on a stream of its own,
+        # so that the other draws stay those of runs with a linear baseline.
+        student = self.learner.init(jax.random.fold_in(student_key, 1), params)
+        return GoalCurriculumState(student=student, teacher=teacher,
                                    key=run_key, update=jnp.zeros((), jnp.int32))
 
     # -- one update ---------------------------------------------------------------------------

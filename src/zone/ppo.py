@@ -204,7 +204,8 @@ class PPOLearner:
     def __init__(self, apply_fn: Callable, config: PPOConfig):
         self.apply_fn, self.config = apply_fn, config
 
-    def init(self, params) -> TrainState:
+    def init(self, key: jax.Array, params) -> TrainState:
+        del key  # PPO's state is deterministic given the parameters
         return TrainState.create(apply_fn=self.apply_fn, params=params,
                                  tx=make_optimizer(self.config))
 

@@ -120,3 +120,25 @@ def fit(obs: jax.Array, returns: jax.Array, time: jax.Array, mask: Optional[jax.
 def predict(baseline: LinearFeatureBaseline, obs: jax.Array, time: jax.Array) -> jax.Array:
     """obs (..., obs_dim), time (...) -> the predicted returns (...)."""
     return features(obs, time) @ baseline.coeffs
+
+
+class LinearBaseline:
+    """The linear feature baseline over observations of ``obs_dim`` as the object TRPO's learner
+    holds (``zone.learners.trpo.TRPOLearner``): ``init(key)``, ``predict(state, obs, time)`` and
+    ``fit(state, obs, returns, time, mask)``, the interface the Gaussian MLP baseline
+    (``zone.learners.mlp_baseline``) shares. A refit does not depend on the previous fit."""
+
+    def __init__(self, obs_dim: int):
+        self.obs_dim = obs_dim
+
+    def init(self, key: jax.Array) -> LinearFeatureBaseline:
+        del key
+        return init(self.obs_dim)
+
+    def predict(self, state: LinearFeatureBaseline, obs: jax.Array, time: jax.Array) -> jax.Array:
+        return predict(state, obs, time)
+
+    def fit(self, state: LinearFeatureBaseline, obs: jax.Array, returns: jax.Array,
+            time: jax.Array, mask: Optional[jax.Array] = None) -> LinearFeatureBaseline:
+        del state
+        return fit(obs, returns, time, mask)

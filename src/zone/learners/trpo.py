@@ -26,7 +26,7 @@ stops there, a scan would always pay for 15 evaluations of the loss and KL over 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, NamedTuple, Optional
+from typing import Any, Callable, NamedTuple, Optional
 
 import distrax
 import jax
@@ -156,24 +156,25 @@ def compute_advantages(rewards: jax.Array, done: jax.Array, baseline_values: jax
                                 config.positive_adv)
 
 
-def process_samples(baseline: baselines.LinearFeatureBaseline, obs: jax.Array,
-                    rewards: jax.Array, done: jax.Array, mask: Optional[jax.Array],
-                    config: TRPOConfig, start_time: Optional[jax.Array] = None
-                    ) -> tuple[jax.Array, baselines.LinearFeatureBaseline]:
-    """rllab's process_samples with its linear baseline, over rollout arrays (T, B, ...).
+def process_samples(baseline, baseline_state, obs: jax.Array, rewards: jax.Array,
+                    done: jax.Array, mask: Optional[jax.Array], config: TRPOConfig,
+                    start_time: Optional[jax.Array] = None) -> tuple[jax.Array, Any]:
+    """rllab's process_samples with a baseline, over rollout arrays (T, B, ...).
 
+    ``baseline`` is a baseline object (``zone.learners.baselines.LinearBaseline`` or
+    ``zone.learners.mlp_baseline.GaussianMLPBaseline``), ``baseline_state`` its fitted state.
     In rllab's order: the baseline fitted on the previous batch predicts this batch's values,
     the advantages follow from them (``compute_advantages``), and only then is the baseline refitted
     on this batch's returns. ``start_time`` (B,) is each environment's step index within its
     episode at the rollout's first step (None: fresh episodes). Returns (advantages (T, B), the
-    refitted baseline).
+    refitted baseline state).
     """
     mask = jnp.ones(rewards.shape, jnp.float32) if mask is None else mask
     time = baselines.episode_time(done, start_time)
-    values = baselines.predict(baseline, obs, time)
+    values = baseline.predict(baseline_state, obs, time)
     advantages = compute_advantages(rewards, done, values, mask, config)
     returns = discounted_returns(rewards, done, config.gamma)
-    return advantages, baselines.fit(obs, returns, time, mask)
+    return advantages, baseline.fit(baseline_state, obs, returns, time, mask)
 
 
 # The natural-gradient step (rllab's ConjugateGradientOptimizer).
@@ -316,22 +317,26 @@ def update(key: jax.Array, params, policy_apply: Callable, batch: TRPOBatch,
 
 @struct.dataclass
 class TRPOState:
-    """A TRPO student: the policy's parameters and the linear baseline fitted beside it."""
+    """A TRPO student: the policy's parameters and the baseline fitted beside it."""
 
     params: object
-    baseline: baselines.LinearFeatureBaseline
+    baseline: Any
 
 
 class TRPOLearner:
-    """TRPO with rllab's linear feature baseline, as a learner: ``init(params) -> TRPOState``;
+    """TRPO with a baseline, as a learner: ``init(key, params) -> TRPOState``;
     ``update(key, state, trajectory, end, mask=None) -> (state, metrics)`` from a rollout's
-    ``zone.rollout.Trajectory`` (T, B) over flat observations (T, B, obs_dim)."""
+    ``zone.rollout.Trajectory`` (T, B) over flat observations (T, B, obs_dim).
 
-    def __init__(self, apply_fn: Callable, config: TRPOConfig, obs_dim: int):
-        self.apply_fn, self.config, self.obs_dim = apply_fn, config, obs_dim
+    ``baseline``: rllab's linear feature baseline (``baselines.LinearBaseline``, the point maze's
+    and the maze Ant's) or its Gaussian MLP baseline (``mlp_baseline.GaussianMLPBaseline``, the
+    free Ant's)."""
 
-    def init(self, params) -> TRPOState:
-        return TRPOState(params=params, baseline=baselines.init(self.obs_dim))
+    def __init__(self, apply_fn: Callable, config: TRPOConfig, baseline):
+        self.apply_fn, self.config, self.baseline = apply_fn, config, baseline
+
+    def init(self, key: jax.Array, params) -> TRPOState:
+        return TRPOState(params=params, baseline=self.baseline.init(key))
 
     def params(self, state: TRPOState):
         return state.params
@@ -342,8 +347,9 @@ class TRPOLearner:
         episode still running at the rollout's last step is a path cut there, as rllab cuts its
         last path)."""
         del end
-        advantages, baseline = process_samples(state.baseline, trajectory.obs, trajectory.rewards,
-                                               trajectory.done, mask, self.config)
+        advantages, baseline = process_samples(self.baseline, state.baseline, trajectory.obs,
+                                               trajectory.rewards, trajectory.done, mask,
+                                               self.config)
         batch = make_batch(trajectory.obs, trajectory.actions, advantages, mask, trajectory.done)
         params, metrics = update(key, state.params, self.apply_fn, batch, self.config)
         return TRPOState(params=params, baseline=baseline), metrics

@@ -51,17 +51,16 @@ def _heat_map(group: Group, out: Path) -> Path | None:
     """The first seed's last coverage grid as a heat map."""
     import matplotlib.pyplot as plt
 
-    from zone.envs.goals import maps
+    from zone.envs.goals import worlds
     from zone.report import goals as goal_figures
-    from zone.run.config import GOAL_WORLD_MAZES
 
     records = sorted((group.runs[0].path / "images").glob("coverage_*.json"))
     if not records:
         return None
     record = json.loads(records[-1].read_text())
-    layout = maps.get(GOAL_WORLD_MAZES[group.runs[0].config["world"]])
+    scene = worlds.scene(group.runs[0].config["world"])
     fig, ax = plt.subplots(figsize=(3.2, 3.2))
-    goal_figures.draw_coverage(ax, layout, record["goals"], record["success"])
+    goal_figures.draw_coverage(ax, scene, record["goals"], record["success"])
     ax.set_title(f"{group.name}: coverage {np.mean(record['success']):.2f} at update "
                  f"{record['update']}", fontsize=8)
     return _figure_files(fig, out, f"heat_{group.name}")

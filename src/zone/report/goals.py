@@ -1,8 +1,8 @@
-"""Pictures of a goal world (matplotlib): the maze with goals coloured by label, the coverage grid
-as a heat map, and the student's trajectories towards a few goals.
+"""Pictures of a goal world (matplotlib): the world with goals coloured by label, the coverage
+grid as a heat map, and the student's trajectories towards a few goals.
 
-Each function draws on a given axes (so the report can arrange them) and ``save`` writes a figure
-atomically as PNG.
+Each function draws a world's ``zone.envs.goals.worlds.Scene`` (its walls, bounds and coverage
+cell) on a given axes (so the report can arrange them); ``save`` writes a figure atomically as PNG.
 """
 
 from __future__ import annotations
@@ -20,24 +20,22 @@ from zone.run.files import write_atomic  # noqa: E402
 
 WALL_COLOUR = "0.35"
 GOOD, BAD, UNLABELLED = "tab:green", "tab:red", "0.6"
-# Coverage grid cells are the sub-cells of the free space (4 per maze cell and axis).
-COVERAGE_CELL_FRACTION = 0.25
 
 
-def draw_walls(ax, layout) -> None:
-    """The maze's wall cells, equal axes over the layout's bounds."""
-    for x_min, x_max, y_min, y_max in layout.wall_boxes():
+def draw_walls(ax, scene) -> None:
+    """The world's wall boxes (none on the open floor), equal axes over the scene's bounds."""
+    for x_min, x_max, y_min, y_max in scene.walls:
         ax.add_patch(plt.Rectangle((x_min, y_min), x_max - x_min, y_max - y_min,
                                    color=WALL_COLOUR, lw=0))
-    low, high = layout.bounds
+    low, high = scene.low, scene.high
     ax.set_xlim(low[0], high[0])
     ax.set_ylim(low[1], high[1])
     ax.set_aspect("equal")
 
 
-def draw_goals(ax, layout, goals, labels=None, valid=None) -> None:
-    """Goals (N, 2) over the maze: green labelled good, red labelled bad, grey not labelled."""
-    draw_walls(ax, layout)
+def draw_goals(ax, scene, goals, labels=None, valid=None) -> None:
+    """Goals (N, 2) over the world: green labelled good, red labelled bad, grey not labelled."""
+    draw_walls(ax, scene)
     goals = np.asarray(goals)
     if labels is None:
         ax.scatter(goals[:, 0], goals[:, 1], s=8, c=UNLABELLED)
@@ -50,10 +48,10 @@ def draw_goals(ax, layout, goals, labels=None, valid=None) -> None:
     ax.legend(loc="upper right", fontsize=6)
 
 
-def draw_coverage(ax, layout, goals, success) -> None:
-    """Each coverage goal's success rate as a square of its sub-cell, 0 white to 1 dark blue."""
-    draw_walls(ax, layout)
-    size = layout.scale * COVERAGE_CELL_FRACTION
+def draw_coverage(ax, scene, goals, success) -> None:
+    """Each coverage goal's success rate as a square of its grid cell, 0 white to 1 dark blue."""
+    draw_walls(ax, scene)
+    size = scene.coverage_cell
     cmap = plt.get_cmap("Blues")
     for (x, y), rate in zip(np.asarray(goals), np.asarray(success)):
         ax.add_patch(plt.Rectangle((x - size / 2, y - size / 2), size, size, color=cmap(rate),
@@ -61,9 +59,9 @@ def draw_coverage(ax, layout, goals, success) -> None:
     ax.set_title(f"coverage {np.mean(success):.2f}", fontsize=8)
 
 
-def draw_trajectories(ax, layout, paths, goals, eps: float) -> None:
+def draw_trajectories(ax, scene, paths, goals, eps: float) -> None:
     """Paths (E, T, 2) of positions towards goals (E, 2), each goal's success disc of radius eps."""
-    draw_walls(ax, layout)
+    draw_walls(ax, scene)
     for path, goal, colour in zip(paths, goals, plt.get_cmap("tab10").colors):
         ax.plot(path[:, 0], path[:, 1], color=colour, lw=1)
         ax.add_patch(plt.Circle(goal, eps, color=colour, alpha=0.4))
@@ -79,8 +77,8 @@ def save(fig, path: Path) -> Path:
     return Path(path)
 
 
-def goal_map_png(layout, goals, labels, valid, path: Path, title: str = "") -> Path:
+def goal_map_png(scene, goals, labels, valid, path: Path, title: str = "") -> Path:
     fig, ax = plt.subplots(figsize=(3.2, 3.2))
-    draw_goals(ax, layout, goals, labels, valid)
+    draw_goals(ax, scene, goals, labels, valid)
     ax.set_title(title, fontsize=8)
     return save(fig, path)

@@ -3,8 +3,9 @@
 ``paper`` is the experiment the paper ran (ucl-dark/paired unchanged: its hyperparameters, 15x15
 mazes, 32 levels x 256 steps per update, about 250M student steps): the defaults, plus the
 reference's per-algorithm settings (``REFERENCE_ALGO_SETTINGS``: DR's students train with entropy
-0.1). ``cpu`` is a smaller setting in which a student visibly learns on a 2-core machine within
-15 minutes; ``PRESETS`` says what it changes. ``preset(name, algo)`` builds either.
+0.1) and per goal world (``REFERENCE_WORLD_SETTINGS``: the ants'). ``cpu`` is a smaller setting
+in which a student visibly learns on a 2-core machine within 15 minutes; ``PRESETS`` says what
+it changes. ``preset(name, algo, world)`` builds either.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from typing import Annotated, Literal, Optional
 
 import tyro
 
+from zone.envs.goals import worlds as goal_worlds
 from zone.learners.trpo import TRPOConfig
 from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
@@ -66,9 +68,8 @@ class GradConfig:
     log_norms: Literal["auto", "on", "off"] = "auto"
 
 
-# The goal worlds and the Goal GAN maze each is (``zone.envs.goals.maps``).
-GOAL_WORLD_MAZES = {"point-umaze": "u-maze", "point-spiral": "spiral"}
-GOAL_WORLDS = tuple(GOAL_WORLD_MAZES)
+# The goal worlds (``zone.envs.goals.worlds``).
+GOAL_WORLDS = goal_worlds.NAMES
 WORLDS = ("maze",) + GOAL_WORLDS
 
 
@@ -84,8 +85,14 @@ class GoalsConfig:
     student_iterations: int = 5
     """learner steps per proposal (the reference's inner_iters)"""
     learner: Literal["trpo", "ppo"] = "trpo"
-    """the student's learning rule: rllab's TRPO with its linear baseline, or the shared PPO
-    with a Gaussian policy and a critic"""
+    """the student's learning rule: rllab's TRPO with a baseline, or the shared PPO with a
+    Gaussian policy and a critic"""
+    baseline: Literal["linear", "mlp"] = "linear"
+    """TRPO's baseline: rllab's linear feature baseline (point maze, maze Ant) or its Gaussian
+    MLP baseline (free Ant)"""
+    backend: Literal["native", "mjx"] = "native"
+    """the ants' physics: native MuJoCo stepped on the host (CPU) or MJX compiled with the loop
+    (GPU)"""
     learn_std: bool = False
     """learn the policy's standard deviation (the point maze fixes it at 1; the ants learn it)"""
     labels: Literal["paths", "rollouts"] = "paths"
@@ -118,8 +125,8 @@ class TrainConfig:
     zone (regret > 0 with an antagonist, else success rate in [reject.success_min,
     reject.success_max]); grad adds the per-task gradient norm to PAIRED's reward"""
     world: Literal[WORLDS] = "maze"
-    """the students' world: the MiniGrid maze (dr, paired, grad-only) or a point-mass maze of
-    Goal GAN's (goalgan)"""
+    """the students' world: the MiniGrid maze (dr, paired, grad-only) or one of Goal GAN's
+    (goalgan): a point-mass maze, the free Ant, the Ant in the U-maze"""
     seed: int = 0
     total_steps: int = 250_000_000
     """student transitions to collect (every collected one counts)"""
@@ -152,7 +159,8 @@ class TrainConfig:
     def __post_init__(self):
         worlds = teacher_entry(self.algo).worlds
         if self.world not in worlds:
-            raise ValueError(f"--algo {self.algo} runs on --world {' or '.join(worlds)}, "
+            named = ", ".join(worlds[:-1]) + (" or " if len(worlds) > 1 else "") + worlds[-1]
+            raise ValueError(f"--algo {self.algo} runs on --world {named}, "
                              f"not {self.world}")
         allowed = teacher_entry(self.algo).zones
         if self.zone not in allowed:
@@ -223,6 +231,28 @@ REFERENCE_ALGO_SETTINGS: dict[str, dict] = {
                 "eval": {"every": 5}, "checkpoint_every": 10, "images_every": 100},
 }
 
+# rllab-curriculum's ant experiments: goal_ant/ant_gan.py (free) and maze_ant/maze_ant_gan.py,
+# both 250 GAN iterations, batches of 100,000 steps, the std learned, labels from 3 extra
+# rollouts per goal after training (n_traj 3, good when 0.1 < s < 0.9: the maze's min and max
+# reward settings never reach the labeller), coverage over 3 rollouts per grid goal.
+# The free Ant: noise 0.3 on generated goals, no on-policy states, the Gaussian MLP baseline,
+# range(1, 1000) outer iterations; the maze Ant: noise 0.5, 10,000 on-policy states, the linear
+# baseline, range(1, 500). Steps per outer iteration: 5 x 100,000 training, 300 x 3 x 500
+# labelling, and the maze's 10,000 on-policy states.
+ANT_STUDENT = {"batch_steps": 100_000, "learn_std": True, "labels": "rollouts",
+               "label_episodes": 3, "eval_episodes": 3}
+ANT_LABEL_STEPS = (200 + 100) * 3 * 500  # (new + buffer goals) x rollouts x horizon
+REFERENCE_WORLD_SETTINGS: dict[str, dict] = {
+    "ant": {"goals": {**ANT_STUDENT, "on_policy_states": 0, "baseline": "mlp"},
+            "gan": {"gan_iterations": 250, "goal_noise": 0.3},
+            "total_steps": 999 * (5 * 100_000 + ANT_LABEL_STEPS),
+            "eval": {"every": 10}, "checkpoint_every": 5, "images_every": 100},
+    "ant-maze": {"goals": {**ANT_STUDENT, "on_policy_states": 10_000, "baseline": "linear"},
+                 "gan": {"gan_iterations": 250, "goal_noise": 0.5},
+                 "total_steps": 499 * (5 * 100_000 + ANT_LABEL_STEPS + 10_000),
+                 "eval": {"every": 10}, "checkpoint_every": 5, "images_every": 100},
+}
+
 PRESETS: dict[str, dict] = {
     "paper": {},
     # The paper's world (15x15 mazes, 25 random walls, 250-step episodes) with a student small
@@ -249,6 +279,18 @@ PRESET_ALGO_SETTINGS: dict[tuple[str, str], dict] = {
     # The paper's point U-maze run cut to 60 outer iterations (6.6M steps), coverage every 5.
     ("cpu", "goalgan"): {"total_steps": 60 * 110_000, "eval": {"every": 5},
                          "checkpoint_every": 10, "images_every": 20},
+}
+
+# What a preset changes for one world beyond the reference's settings for it: the ants at a size
+# that runs on two cores in minutes (batches of 20,000 steps, 10 outer iterations), a smoke-scale
+# run rather than a learning result.
+PRESET_WORLD_SETTINGS: dict[tuple[str, str], dict] = {
+    ("cpu", "ant"): {"goals": {"batch_steps": 20_000},
+                     "total_steps": 10 * (5 * 20_000 + ANT_LABEL_STEPS),
+                     "eval": {"every": 5}, "checkpoint_every": 1, "images_every": 5},
+    ("cpu", "ant-maze"): {"goals": {"batch_steps": 20_000},
+                          "total_steps": 10 * (5 * 20_000 + ANT_LABEL_STEPS + 10_000),
+                          "eval": {"every": 5}, "checkpoint_every": 1, "images_every": 5},
 }
 
 
@@ -283,18 +325,23 @@ def replace_nested(config, overrides: dict):
     return dataclasses.replace(config, **changes)
 
 
-def preset_changes(name: str, algo: str = "dr") -> dict:
+def preset_changes(name: str, algo: str = "dr", world: Optional[str] = None) -> dict:
     """The overrides of the defaults that preset ``name`` makes for ``algo``: the reference's
-    settings for the algorithm, then the preset's own (which win)."""
+    settings for the algorithm, then the preset's own; with a ``world``, the reference's settings
+    for it and the preset's for it after those (a later one wins)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    world_changes = {} if world is None else merge(
+        {"world": world}, REFERENCE_WORLD_SETTINGS.get(world, {}),
+        PRESET_WORLD_SETTINGS.get((name, world), {}))
     return merge({"algo": algo}, REFERENCE_ALGO_SETTINGS.get(algo, {}), PRESETS[name],
-                 PRESET_ALGO_SETTINGS.get((name, algo), {}))
+                 PRESET_ALGO_SETTINGS.get((name, algo), {}), world_changes)
 
 
-def preset(name: str, algo: str = "dr") -> TrainConfig:
-    """The config of preset ``name`` for ``algo`` (dr, paired, grad-only or goalgan)."""
-    return replace_nested(TrainConfig(), preset_changes(name, algo))
+def preset(name: str, algo: str = "dr", world: Optional[str] = None) -> TrainConfig:
+    """The config of preset ``name`` for ``algo`` (dr, paired, grad-only or goalgan), on
+    ``world`` where given (else the algorithm's own)."""
+    return replace_nested(TrainConfig(), preset_changes(name, algo, world))
 
 
 def merge(*dicts: dict) -> dict:

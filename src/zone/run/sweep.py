@@ -99,8 +99,11 @@ def load_spec(path: Path) -> list[Cell]:
                 chosen = dict(zip(grid, combo))
                 try:
                     algo = entry.get("algo", "dr")
-                    changes = config_lib.merge(config_lib.preset_changes(preset_name, algo),
-                                               overrides, _nested(chosen, where), {"zone": zone})
+                    chosen_changes = _nested(chosen, where)
+                    world = config_lib.merge(overrides, chosen_changes).get("world")
+                    changes = config_lib.merge(
+                        config_lib.preset_changes(preset_name, algo, world), overrides,
+                        chosen_changes, {"zone": zone})
                     config = config_lib.replace_nested(TrainConfig(), changes)
                 except (TypeError, ValueError) as err:
                     raise ValueError(f"{where}: {str(err).splitlines()[0]}") from None

@@ -68,10 +68,21 @@ def build_curriculum(config: TrainConfig):
 
 
 def goal_world(config: TrainConfig, max_steps: int | None = None):
-    """The point-mass maze of a goal-world config (its horizon unless ``max_steps``)."""
-    from zone.envs.goals.point import PointMaze
-    return PointMaze(maze=config_lib.GOAL_WORLD_MAZES[config.world], max_steps=max_steps,
-                     wall_contacts=config.goals.wall_contacts)
+    """The world of a goal-world config (``zone.envs.goals.worlds``), with episodes of its
+    horizon unless ``max_steps``."""
+    from zone.envs.goals import worlds
+    return worlds.make(config.world, max_steps, backend=config.goals.backend,
+                       wall_contacts=config.goals.wall_contacts)
+
+
+def student_baseline(config: TrainConfig, world):
+    """TRPO's baseline for a goal world's student (``GoalsConfig.baseline``)."""
+    obs_dim = world.observation_space.shape[0]
+    if config.goals.baseline == "mlp":
+        from zone.learners.mlp_baseline import GaussianMLPBaseline
+        return GaussianMLPBaseline(obs_dim)
+    from zone.learners.baselines import LinearBaseline
+    return LinearBaseline(obs_dim)
 
 
 def coverage_grid(key, config: TrainConfig, curriculum, params, episodes: int | None = None,
@@ -80,7 +91,7 @@ def coverage_grid(key, config: TrainConfig, curriculum, params, episodes: int | 
     ``episodes`` (the config's by default) episodes of the evaluation's length; the mean of the
     rates is ``eval/coverage``."""
     world = goal_world(config, config.goals.eval_horizon)
-    goals = world.layout.coverage_goals()
+    goals = world.coverage_goals()
     rates = goal_success_rates(key, params, curriculum.net.apply, curriculum.net.initial_carry,
                                world, goals, episodes or config.goals.eval_episodes, greedy)
     return np.asarray(goals), np.asarray(rates)
@@ -99,7 +110,7 @@ def build_goal_curriculum(config: TrainConfig):
     net = GaussianMLPPolicy(world.action_space.shape[0], learn_std=goals.learn_std,
                             critic=uses_ppo)
     learner = (PPOLearner(net.apply, config.ppo) if uses_ppo
-               else TRPOLearner(net.apply, config.trpo, world.observation_space.shape[0]))
+               else TRPOLearner(net.apply, config.trpo, student_baseline(config, world)))
     settings = GoalLoopSettings(
         student_iterations=goals.student_iterations, labels=goals.labels,
         label_episodes=goals.label_episodes, reject=config.uses_reject,
@@ -333,17 +344,20 @@ class Trainer:
         if not run.config.is_goal_world:
             save_png(level_grid(tasks), run.run_dir / "images" / f"levels_{update:07d}.png")
             return
+        from zone.envs.goals import worlds
         from zone.report.goals import goal_map_png
-        goal_map_png(self.curriculum.env.layout, tasks.goals, tasks.labels, tasks.valid,
+        goal_map_png(worlds.scene(run.config.world), tasks.goals, tasks.labels, tasks.valid,
                      run.run_dir / "images" / f"goals_{update:07d}.png", f"update {update}")
 
     def _save_trajectories(self, i: int, run: _SeedRun) -> Path:
-        from zone.report import goals as goal_figures
         import matplotlib.pyplot as plt
+
+        from zone.envs.goals import worlds
+        from zone.report import goals as goal_figures
 
         config, student = run.config, self.seed_state(i).protagonist
         world = goal_world(config, config.goals.eval_horizon)
-        grid = world.layout.coverage_goals()
+        grid = world.coverage_goals()
         picks = grid[np.linspace(0, len(grid) - 1, TRAJECTORY_GOALS).astype(int)]
         net, params = self.curriculum.net, self.curriculum.learner.params(student)
         base = jax.random.fold_in(jax.random.PRNGKey(config.seed), GIF_STREAM)
@@ -352,9 +366,9 @@ class Trainer:
             states = episode_states(jax.random.fold_in(base, j), params, net.apply,
                                     net.initial_carry(1), world, jnp.asarray(goal, jnp.float32),
                                     config.eval.greedy)
-            paths.append(np.stack([np.asarray(s.qpos) for s in states]))
+            paths.append(np.stack([world.position(s) for s in states]))
         fig, ax = plt.subplots(figsize=(3.2, 3.2))
-        goal_figures.draw_trajectories(ax, world.layout, paths, picks, world.eps)
+        goal_figures.draw_trajectories(ax, worlds.scene(config.world), paths, picks, world.eps)
         return goal_figures.save(fig, run.run_dir / "images" / "final_trajectories.png")
 
     def _coverage(self, key, update: int, i: int) -> dict:

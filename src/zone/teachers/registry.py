@@ -47,9 +47,8 @@ def _paired(config) -> Teacher:
 
 
 def _goalgan(config) -> Teacher:
-    from zone.envs.goals import maps  # the goal worlds load only for the runs that use them
-    from zone.run.config import GOAL_WORLD_MAZES  # the config module imports this table
-    task = maps.POINT_TASKS[GOAL_WORLD_MAZES[config.world]]
+    from zone.envs.goals import worlds  # the goal worlds load only for the runs that use them
+    task = worlds.task(config.world)
     return GoalGAN(config.gan, task.goal_low, task.goal_high)
 
 
@@ -64,7 +63,7 @@ TEACHERS: dict[str, TeacherEntry] = {
                             zones=("none", "reject"), base="goalgan",
                             why_not="Goal GAN's teacher learns from labels, not a reward, so GRAD "
                                     "has nothing to reward",
-                            worlds=("point-umaze", "point-spiral")),
+                            worlds=("point-umaze", "point-spiral", "ant", "ant-maze")),
 }
 ALGOS = tuple(TEACHERS)
 

@@ -28,8 +28,9 @@ The observation needs the physics evaluated at the state after the step (rllab's
 a forward pass at the new state and ``rne_postconstraint`` for the contact forces (the reference
 ran MuJoCo 1.31, whose forward pass filled ``cfrc_ext``; today only that call does).
 
-``AntMJX`` is the world interface of ``zone.envs.base`` over one environment (vmap it);
-``zone.envs.goals.native.AntNative`` runs the same semantics over a batch in native MuJoCo.
+Two backends implement the world interface of ``zone.envs.base`` over one environment (vmap
+it), on the shared ``AntWorld``: ``AntMJX`` here, the physics in MJX (the GPU path), and
+``zone.envs.goals.native.AntNative``, the physics in native MuJoCo on the host (the CPU path).
 """
 
 from __future__ import annotations
@@ -198,7 +199,95 @@ def episode_outcome(task: AntTask, qpos, qvel, com_xy, goal, time, goal_feasible
     return solved, terminated, ~terminated & (time >= task.horizon)
 
 
-class AntMJX:
+class AntWorld:
+    """What both ant backends share, from the task alone: the spaces, the goal box, the episode
+    limit, the coverage grid, and the predicates Goal GAN's loop asks of a goal world.
+
+    Worlds are compared and hashed by their class and task, so an equal world built again (the
+    evaluation's, a resumed run's) reuses the programs compiled for the first.
+    """
+
+    def __init__(self, task: str | AntTask):
+        self.task = get_task(task)
+        self.model = build_model(self.task)
+        self._torso = self.model.body(TORSO).id
+        self.observation_space = Box((observation_size(self.model, self.task),))
+        self.action_space = Box((self.model.nu,), -1.0, 1.0)
+        self.layout = maps.get(self.task.maze) if self.task.maze is not None else None
+        # The centre of mass's (x, y) in the observation: after qpos, qvel, the contact forces
+        # and the torso's rotation (see the module's docstring).
+        self._com_index = (self.model.nq + self.model.nv + SPATIAL_FORCE_SIZE * self.model.nbody
+                           + ROTATION_SIZE)
+
+    def __eq__(self, other):
+        return type(other) is type(self) and other.task == self.task
+
+    def __hash__(self):
+        return hash((type(self), self.task))
+
+    @property
+    def max_steps(self) -> int:
+        """The episode limit: the task's horizon."""
+        return self.task.horizon
+
+    @property
+    def eps(self) -> float:
+        return self.task.eps
+
+    @property
+    def goal_low(self) -> tuple[float, float]:
+        return self.task.goal_low
+
+    @property
+    def goal_high(self) -> tuple[float, float]:
+        return self.task.goal_high
+
+    def coverage_goals(self) -> np.ndarray:
+        """(G, 2) float32: the coverage evaluation's grid (``AntTask.coverage_goals``)."""
+        return self.task.coverage_goals()
+
+    def example_observation(self) -> jax.Array:
+        """A zero observation (obs_dim,) float32, for network initialisation."""
+        return jnp.zeros(self.observation_space.shape, jnp.float32)
+
+    def task_metrics(self, goals: jax.Array) -> dict:
+        """Mean distance of goals (K, 2) from the start and the share in reachable space."""
+        return goal_metrics(self.task, goals)
+
+    def achieved(self, obs: jax.Array) -> jax.Array:
+        """The goal coordinates observations (..., obs_dim) have reached: the ant's centre of
+        mass's (x, y) (..., 2)."""
+        return obs[..., self._com_index:self._com_index + GOAL_SIZE]
+
+    def position(self, state) -> np.ndarray:
+        """The (x, y) a picture of the episode draws (2,): the torso's."""
+        return np.asarray(self.qpos_qvel(state)[0][..., :GOAL_SIZE])
+
+    def feasible(self, goals: jax.Array) -> jax.Array:
+        """Whether goals (..., 2) can be reached: in the maze's free space (everywhere on the
+        open floor)."""
+        goals = jnp.asarray(goals)
+        if self.layout is None:
+            return jnp.ones(goals.shape[:-1], bool)
+        return self.layout.feasible(goals)
+
+    def _goal_feasible(self, goal: jax.Array) -> jax.Array:
+        """Whether reaching ``goal`` (2,) counts: a goal in a wall never does, where the task
+        plays only feasible goals."""
+        if not self.task.only_feasible:
+            return jnp.ones((), bool)
+        return self.layout.feasible(goal)
+
+    def observation(self, physics: jax.Array, goal: jax.Array) -> jax.Array:
+        """The observation (obs_dim,) float32 from its physics part (131,) and the goal (2,)."""
+        parts = [physics]
+        if self.task.append_com:
+            parts.append(physics[self._com_index:self._com_index + GOAL_SIZE])
+        parts.append(goal)
+        return jnp.concatenate(parts).astype(jnp.float32)
+
+
+class AntMJX(AntWorld):
     """An ant world of ``ANT_TASKS`` in MJX: pure functions, jit/vmap/scan-able (the GPU path;
     on a CPU MJX's contacts make it slow, about 600 steps/s).
 
@@ -210,12 +299,10 @@ class AntMJX:
         # MJX is an optional dependency: only this backend needs it.
         from mujoco import mjx
 
+        super().__init__(task)
         self._mjx = mjx
-        self.task = get_task(task)
-        self.model = build_model(self.task)
         self._mx = mjx.put_model(self.model)
         self._data0 = mjx.make_data(self._mx)
-        self._torso = self.model.body(TORSO).id
         start = self.model.key(START_KEYFRAME)
         # The physics runs in JAX's default float (float32, or float64 under jax.enable_x64).
         self._dtype = self._data0.qpos.dtype
@@ -223,20 +310,14 @@ class AntMJX:
         self._start_mocap = jnp.asarray(start.mpos.reshape(-1, POSITION_SIZE), self._dtype)
         self._ctrl_low = jnp.asarray(self.model.actuator_ctrlrange[:, 0], self._dtype)
         self._ctrl_high = jnp.asarray(self.model.actuator_ctrlrange[:, 1], self._dtype)
-        self.observation_space = Box((observation_size(self.model, self.task),))
-        self.action_space = Box((self.model.nu,), -1.0, 1.0)
         # Every episode starts from the same pose at rest, so its forward pass is done once,
         # here: resets and restarts cost no physics (the goal marker, all a goal changes, moves
         # nothing; its position in the data catches up at the first step's forward pass).
         self._start_data = jax.jit(self._physics)(self._data0.replace(qpos=self._start_qpos))
 
-    def example_observation(self) -> jax.Array:
-        """A zero observation (obs_dim,) float32, for network initialisation."""
-        return jnp.zeros(self.observation_space.shape, jnp.float32)
-
-    def task_metrics(self, goals: jax.Array) -> dict:
-        """Mean distance of goals (K, 2) from the start and the share in reachable space."""
-        return goal_metrics(self.task, goals)
+    def qpos_qvel(self, state: AntState) -> tuple[np.ndarray, np.ndarray]:
+        """The qpos (..., 15) and qvel (..., 14) of (batched) states, on the host."""
+        return np.asarray(state.data.qpos), np.asarray(state.data.qvel)
 
     def _physics(self, data):
         """Forward pass and contact forces at ``data``'s state."""
@@ -246,17 +327,9 @@ class AntMJX:
     def _observe(self, data, goal: jax.Array) -> jax.Array:
         # cfrc_ext lives in the JAX implementation's own fields since MJX 3.3.
         contact = jnp.clip(data._impl.cfrc_ext, -CONTACT_FORCE_CLIP, CONTACT_FORCE_CLIP)
-        com = data.subtree_com[self._torso]
-        parts = [data.qpos, data.qvel, contact.ravel(), data.xmat[self._torso].ravel(), com]
-        if self.task.append_com:
-            parts.append(com[:GOAL_SIZE])
-        parts.append(goal)
-        return jnp.concatenate(parts).astype(jnp.float32)
-
-    def _goal_feasible(self, goal: jax.Array) -> jax.Array:
-        if not self.task.only_feasible:
-            return jnp.ones((), bool)
-        return maps.get(self.task.maze).feasible(goal)
+        physics = jnp.concatenate([data.qpos, data.qvel, contact.ravel(),
+                                   data.xmat[self._torso].ravel(), data.subtree_com[self._torso]])
+        return self.observation(physics, goal)
 
     def reset_to_level(self, key: jax.Array, goal: jax.Array) -> tuple[jax.Array, AntState]:
         """Starts an episode towards ``goal`` (2,) from the start pose, at rest. ``key`` is unused:

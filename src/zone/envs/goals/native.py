@@ -1,237 +1,269 @@
-"""The ant worlds in native MuJoCo: a batch of environments stepped from a host loop (the CPU path).
+"""The ant worlds on native MuJoCo: the physics stepped on the host, batched and threaded (the CPU
+path), behind the same pure world interface as ``AntMJX``.
 
-``AntNative`` keeps one ``MjData`` per environment and steps the whole batch in one call, split
-over a pool of threads: the bindings release the GIL inside every MuJoCo function (``Def`` in
+``AntNative`` is a world of ``zone.envs.base``: ``reset_to_level``, ``step`` and ``restart`` are
+pure functions over a state pytree, so the compiled loops that drive every other world (rollouts,
+Goal GAN's outer iteration, the evaluation) drive it unchanged, seeds vmapped and all. Its step
+hands the physics to native MuJoCo through ``jax.pure_callback``: under ``vmap`` the callback
+receives the whole batch in one call (``vmap_method="broadcast_all"``) and ``NativeBatch`` steps
+it over a pool of threads. The bindings release the GIL inside every MuJoCo function (``Def`` in
 MuJoCo's ``python/mujoco/functions.h``), so only the few Python lines per environment take turns.
-The semantics are those of ``zone.envs.goals.ant`` (see its docstring), in float64 physics with
-float32 observations.
 
-A step, per environment: the new control; the acceleration stage of the forward pass (positions
-and velocities are unchanged since the last forward pass, so only what the control changes is
-recomputed); RK4; a full forward pass at the new state and the contact forces
-(``mj_rnePostConstraint``) for the observation. That is MuJoCo's ``mj_step`` followed by the
-reference's ``model.forward()``, without computing the position and velocity stages twice.
-``mujoco.rollout`` cannot serve here: it records sensors before each step's integration, and the
-observation needs the forward pass after it (its bare stepping, the floor that
-``benchmarks/ant_speed.py`` measures, is about 1.5x faster than this full step).
+The state carries MuJoCo's whole float64 physics state exactly: qpos, qvel and the constraint
+solver's warm start ``qacc_warmstart`` (everything of ``mjSTATE_INTEGRATION`` that can differ
+between two ants; the control is set by every step, and the goal marker collides with nothing),
+as the bit patterns of the float64 values (two uint32 per value, since JAX computes in float32
+and must not round them). A step is therefore a pure function of the state and the action,
+whichever ``MjData`` of the pool computes it, and a resumed or repeated run reproduces its
+trajectories bit for bit.
 
-Every array a call returns is a buffer the next call overwrites: copy what you keep.
+A step, per environment: the new control; the acceleration stage of the forward pass (the
+``MjData`` already holds the forward pass at the state, see below); RK4; a full forward pass at
+the new state and the contact forces (``mj_rnePostConstraint``) for the observation. That is
+MuJoCo's ``mj_step`` followed by the reference's ``model.forward()``, without computing the
+position and velocity stages twice. Each ``MjData`` of the pool remembers the state its last
+forward pass was at; a row that arrives with a different state (the first step of a rollout, a
+row the pool last stepped for another batch) is set and gets a forward pass first, which is
+the same computation (``mj_forward`` reads the warm start and does not change it). The
+semantics are those of ``zone.envs.goals.ant`` (see its docstring); the episode's rules run in
+JAX on the float32 observation (``episode_outcome``), the physics in float64.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 from concurrent.futures import ThreadPoolExecutor
 
+import jax
+import jax.numpy as jnp
 import mujoco
 import numpy as np
+from flax import struct
 
-from zone.envs.base import Box
-from zone.envs.goals import maps
-from zone.envs.goals.ant import (CONTACT_FORCE_CLIP, GOAL_SIZE, HEALTHY_Z_MAX, HEALTHY_Z_MIN,
-                                 HEIGHT_INDEX, POSITION_SIZE, ROTATION_SIZE, SPATIAL_FORCE_SIZE,
-                                 START_KEYFRAME, TORSO, AntTask, build_model, get_task,
-                                 goal_metrics, observation_size)
+from zone.envs.goals.ant import (CONTACT_FORCE_CLIP, GOAL_SIZE, POSITION_SIZE, ROTATION_SIZE,
+                                 SPATIAL_FORCE_SIZE, START_KEYFRAME, AntTask, AntWorld,
+                                 episode_outcome, scale_action)
 
 RK4_STAGES = 4
+# A float64 is carried as two uint32 (its bit pattern).
+WORDS_PER_FLOAT64 = 2
 
 
-class AntNative:
-    """A batch of ``num_envs`` ant environments of one task, stepped together.
+@struct.dataclass
+class AntNativeState:
+    """One ant episode: ``physics`` (2 * (nq + 2 nv),) uint32, the float64 qpos (15,), qvel (14,)
+    and qacc_warmstart (14,) as bit patterns (read them with ``AntNative.qpos_qvel``); goal (2,)
+    float32; time () int32."""
+
+    physics: jax.Array
+    goal: jax.Array
+    time: jax.Array
+
+
+class NativeBatch:
+    """The host side: native MuJoCo stepping batches of ant states over a pool of threads.
+
+    A pool of ``MjData`` grows to the largest batch seen; one batch is stepped at a time (a lock
+    guards the pool, should two callbacks ever run at once). ``advance`` and ``observe`` take and
+    return numpy arrays with any leading axes.
 
     Args:
-        task: a name in ``zone.envs.goals.ant.ANT_TASKS`` or an ``AntTask``.
-        num_envs: the batch size B.
-        nthread: threads stepping the batch (default: the machine's cores).
-        replay: restart an environment whose episode ended on the same goal, returning the new
-            episode's first observation; otherwise the caller resets it (until then, ``step``
-            carries on from where the episode ended).
+        model: the compiled MuJoCo model (``zone.envs.goals.ant.build_model``).
+        nthread: threads stepping a batch (default: the machine's cores); the calling thread is
+            one of them.
     """
 
-    def __init__(self, task: str | AntTask = "ant", num_envs: int = 64,
-                 nthread: int | None = None, replay: bool = False):
-        self.task = get_task(task)
-        self.num_envs = num_envs
-        self.replay = replay
-        self.model = model = build_model(self.task)
-        self._torso = model.body(TORSO).id
-        start = model.key(START_KEYFRAME)
-        self._start_qpos = start.qpos.copy()
-        self._start_mocap = start.mpos.reshape(-1, POSITION_SIZE).copy()
-        self._ctrl_low = model.actuator_ctrlrange[:, 0].copy()
-        self._ctrl_high = model.actuator_ctrlrange[:, 1].copy()
-        self._ctrl_half_range = (self._ctrl_high - self._ctrl_low) / 2
-        self.observation_space = Box((observation_size(model, self.task),))
-        self.action_space = Box((model.nu,), -1.0, 1.0)
-        self._feasible = (maps.get(self.task.maze).feasible if self.task.only_feasible else None)
-
-        # The physics part of the observation, float64 as MuJoCo computes it, with views of its
-        # fields per environment for the workers to fill.
-        state_size = model.nq + model.nv
+    def __init__(self, model: mujoco.MjModel, nthread: int | None = None):
+        self.model = model
+        nq, nv = model.nq, model.nv
+        self._qpos, self._qvel, self._warm = slice(0, nq), slice(nq, nq + nv), slice(nq + nv, None)
+        self.state_size = nq + 2 * nv
         contact_size = SPATIAL_FORCE_SIZE * model.nbody
-        rotation_end = state_size + contact_size + ROTATION_SIZE
-        self._physics_size = rotation_end + POSITION_SIZE
-        self._raw = np.zeros((num_envs, self._physics_size))
-        self._contact = self._raw[:, state_size:state_size + contact_size]
-        self._height = self._raw[:, HEIGHT_INDEX]
-        self._state = self._raw[:, :state_size]
-        self._com_xy = self._raw[:, rotation_end:rotation_end + GOAL_SIZE]
-        self._ctrl = np.zeros((num_envs, model.nu))
-        self._datas = [mujoco.MjData(model) for _ in range(num_envs)]
-        # Per environment: its MjData, the (destination, source) pair that sets its control, and
-        # the pairs that copy what the observation needs out of it (qpos, qvel, cfrc_ext, the
-        # torso's xmat and subtree com). The views are made once: each costs a Python call.
+        self._contact = slice(nq + nv, nq + nv + contact_size)
+        rotation_end = self._contact.stop + ROTATION_SIZE
+        self._rotation = slice(self._contact.stop, rotation_end)
+        self._com = slice(rotation_end, rotation_end + POSITION_SIZE)
+        self.physics_size = self._com.stop
+        self._torso = model.body("torso").id
+        self.nthread = nthread or os.cpu_count() or 1
+        self._threads = ThreadPoolExecutor(self.nthread - 1) if self.nthread > 1 else None
+        self._lock = threading.Lock()
+        self._slots: list = []
+        self._held = np.zeros((0, self.state_size))
+        self._out_state = np.zeros((0, self.state_size))
+        self._out_physics = np.zeros((0, self.physics_size))
+
+    def _grow(self, size: int):
+        """Enough ``MjData`` for ``size`` rows, each with the views its worker reads and writes
+        (made once: each costs a Python call)."""
+        if size <= len(self._slots):
+            return
+        model, torso = self.model, self._torso
+        self._held = np.concatenate([self._held, np.full((size - len(self._held),
+                                                          self.state_size), np.nan)])
+        self._out_state = np.zeros((size, self.state_size))
+        self._out_physics = np.zeros((size, self.physics_size))
+        datas = [slot[0] for slot in self._slots]
+        datas += [mujoco.MjData(model) for _ in range(size - len(datas))]
         self._slots = []
-        for i, data in enumerate(self._datas):
-            raw = self._raw[i]
-            outputs = ((raw[:model.nq], data.qpos), (raw[model.nq:state_size], data.qvel),
-                       (self._contact[i].reshape(model.nbody, SPATIAL_FORCE_SIZE), data.cfrc_ext),
-                       (raw[state_size + contact_size:rotation_end], data.xmat[self._torso]),
-                       (raw[rotation_end:], data.subtree_com[self._torso]))
-            self._slots.append((data, (data.ctrl, self._ctrl[i]), outputs))
+        for i, data in enumerate(datas):
+            state, physics = self._out_state[i], self._out_physics[i]
+            outputs = ((state[self._qpos], data.qpos), (state[self._qvel], data.qvel),
+                       (state[self._warm], data.qacc_warmstart),
+                       (physics[self._contact].reshape(model.nbody, SPATIAL_FORCE_SIZE),
+                        data.cfrc_ext),
+                       (physics[self._rotation], data.xmat[torso]),
+                       (physics[self._com], data.subtree_com[torso]))
+            inputs = (data.qpos, data.qvel, data.qacc_warmstart)
+            self._slots.append((data, data.ctrl, inputs, outputs))
 
-        self.goals = np.zeros((num_envs, GOAL_SIZE))
-        self.time = np.zeros(num_envs, np.int64)
-        self.obs = np.zeros((num_envs,) + self.observation_space.shape, np.float32)
-        self.reward = np.zeros(num_envs, np.float32)
-        self.done = np.zeros(num_envs, bool)
-        self.solved = np.zeros(num_envs, bool)
-        self.truncated = np.zeros(num_envs, bool)
-        self._healthy = np.zeros(num_envs, bool)
-        self._finite = np.zeros(self._state.shape, bool)
-        self._mask = np.zeros(num_envs, bool)
-        self._goal_ok = np.ones(num_envs, bool)
-        self._offset = np.zeros((num_envs, GOAL_SIZE))
-        self._distance = np.zeros(num_envs)
-
-        # The calling thread steps environments too, beside nthread - 1 helpers.
-        self.nthread = min(nthread or os.cpu_count() or 1, num_envs)
-        self._pool = ThreadPoolExecutor(self.nthread - 1) if self.nthread > 1 else None
-        self.reset(np.zeros((num_envs, GOAL_SIZE)))
-
-    def close(self):
-        """Stops the helper threads; later steps run on the calling thread alone."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
-            self.nthread = 1
-
-    def example_observation(self) -> np.ndarray:
-        """A zero observation (obs_dim,) float32, for network initialisation."""
-        return np.zeros(self.observation_space.shape, np.float32)
-
-    def task_metrics(self, goals) -> dict:
-        """Mean distance of goals (K, 2) from the start and the share in reachable space."""
-        return goal_metrics(self.task, goals)
-
-    def _step_slots(self, slots):
-        """Steps the environments of ``slots``, an iterator the workers share: each takes the
-        next environment when it is free, which balances the load when a core is busy with
-        something else."""
+    def _work(self, rows, states, ctrl, stale, advance: bool):
+        """Steps (or, without ``advance``, only evaluates) the rows of ``rows``, an iterator the
+        workers share: each takes the next row when it is free, which balances the load when a
+        core is busy with something else."""
         model, velocity_stage = self.model, mujoco.mjtStage.mjSTAGE_VEL
-        for data, (ctrl, action), outputs in slots:
-            ctrl[:] = action
-            mujoco.mj_forwardSkip(model, data, velocity_stage, 1)
-            mujoco.mj_RungeKutta(model, data, RK4_STAGES)
-            mujoco.mj_forward(model, data)
+        for i in rows:
+            data, data_ctrl, inputs, outputs = self._slots[i]
+            if stale[i]:
+                state = states[i]
+                for destination, part in zip(inputs, (self._qpos, self._qvel, self._warm)):
+                    destination[:] = state[part]
+                mujoco.mj_forward(model, data)
+            if advance:
+                data_ctrl[:] = ctrl[i]
+                mujoco.mj_forwardSkip(model, data, velocity_stage, 1)
+                mujoco.mj_RungeKutta(model, data, RK4_STAGES)
+                mujoco.mj_forward(model, data)
             mujoco.mj_rnePostConstraint(model, data)
             for destination, source in outputs:
                 destination[:] = source
 
-    def _refresh(self, i: int):
-        """Forward pass, contact forces and observation fields of environment ``i`` at its
-        current state."""
-        data = self._datas[i]
-        mujoco.mj_forward(self.model, data)
-        mujoco.mj_rnePostConstraint(self.model, data)
-        for destination, source in self._slots[i][2]:
-            destination[:] = source
+    def _run(self, bits: np.ndarray, ctrl: np.ndarray | None):
+        leading = bits.shape[:-1]
+        states = np.ascontiguousarray(bits, np.uint32).reshape(-1, WORDS_PER_FLOAT64
+                                                               * self.state_size)
+        states = states.view(np.float64)
+        n = len(states)
+        controls = (np.zeros((n, self.model.nu)) if ctrl is None
+                    else np.asarray(ctrl, np.float64).reshape(n, -1))
+        with self._lock:
+            self._grow(n)
+            stale = (states != self._held[:n]).any(axis=1)
+            rows = iter(range(n))
+            helpers = ([self._threads.submit(self._work, rows, states, controls, stale,
+                                             ctrl is not None)
+                        for _ in range(min(self.nthread, n) - 1)] if self._threads else [])
+            self._work(rows, states, controls, stale, ctrl is not None)
+            for helper in helpers:
+                helper.result()
+            self._held[:n] = self._out_state[:n]
+            new_states = self._out_state[:n].copy()
+            physics = self._out_physics[:n].astype(np.float32)
+        physics[:, self._qpos] = new_states[:, self._qpos]
+        physics[:, self._qvel] = new_states[:, self._qvel]
+        np.clip(physics[:, self._contact], -CONTACT_FORCE_CLIP, CONTACT_FORCE_CLIP,
+                out=physics[:, self._contact])
+        return (new_states.view(np.uint32).reshape(leading + (-1,)),
+                physics.reshape(leading + (self.physics_size,)))
 
-    def _restart(self, which: np.ndarray):
-        for i in which:
-            data = self._datas[i]
-            mujoco.mj_resetData(self.model, data)
-            data.qpos[:] = self._start_qpos
-            # The reference's goal marker shows the goal in renders; nothing collides with it.
-            data.mocap_pos[:] = self._start_mocap
-            data.mocap_pos[0, :GOAL_SIZE] = self.goals[i]
-            self._refresh(i)
-        self.time[which] = 0
+    def advance(self, bits: np.ndarray, ctrl: np.ndarray):
+        """One control step of each state: bits (..., 2 S) uint32 (S = nq + 2 nv float64 values),
+        ctrl (..., nu) the motors' controls -> (the new states' bits (..., 2 S) uint32, the
+        physics part of their observations (..., 131) float32)."""
+        return self._run(bits, ctrl)
 
-    def _write_obs(self):
-        np.clip(self._contact, -CONTACT_FORCE_CLIP, CONTACT_FORCE_CLIP, out=self._contact)
-        self.obs[:, :self._physics_size] = self._raw
-        if self.task.append_com:
-            self.obs[:, self._physics_size:self._physics_size + GOAL_SIZE] = self._com_xy
-        self.obs[:, -GOAL_SIZE:] = self.goals
+    def observe(self, bits: np.ndarray):
+        """The forward pass at each state: bits (..., 2 S) uint32 -> (the same states with the
+        pool's view of them, the physics part of their observations (..., 131) float32)."""
+        return self._run(bits, None)
 
-    def reset(self, goals: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
-        """Starts episodes towards ``goals`` (B, 2): in every environment, or in those where the
-        bool mask ``which`` (B,) is set (the other rows of ``goals`` are ignored).
+
+def to_bits(values: np.ndarray) -> np.ndarray:
+    """float64 (..., S) -> their bit patterns (..., 2 S) uint32."""
+    values = np.ascontiguousarray(values, np.float64)
+    return values.view(np.uint32).reshape(values.shape[:-1] + (-1,))
+
+
+def from_bits(bits) -> np.ndarray:
+    """The inverse of ``to_bits``."""
+    return np.ascontiguousarray(bits, np.uint32).view(np.float64)
+
+
+class AntNative(AntWorld):
+    """An ant world of ``ANT_TASKS`` on native MuJoCo (see the module's docstring).
+
+    Args:
+        task: a name in ``zone.envs.goals.ant.ANT_TASKS`` or an ``AntTask``.
+        nthread: threads stepping a batch (default: the machine's cores).
+    """
+
+    def __init__(self, task: str | AntTask = "ant", nthread: int | None = None):
+        super().__init__(task)
+        model = self.model
+        self.host = NativeBatch(model, nthread)
+        self._ctrl_low = jnp.asarray(model.actuator_ctrlrange[:, 0], jnp.float32)
+        self._ctrl_high = jnp.asarray(model.actuator_ctrlrange[:, 1], jnp.float32)
+        # Every episode starts from the same pose at rest: its state and the physics part of its
+        # observation are computed once, here, so that resets and restarts cost no physics.
+        start = np.concatenate([model.key(START_KEYFRAME).qpos, np.zeros(2 * model.nv)])
+        start_bits, start_physics = self.host.observe(to_bits(start))
+        self._start_bits = jnp.asarray(start_bits)
+        self._start_physics = jnp.asarray(start_physics)
+        self._bits = jax.ShapeDtypeStruct(start_bits.shape, jnp.uint32)
+        self._physics = jax.ShapeDtypeStruct(start_physics.shape, jnp.float32)
+
+    def reset_to_level(self, key: jax.Array, goal: jax.Array):
+        """Starts an episode towards ``goal`` (2,) from the start pose, at rest. ``key`` is unused:
+        the reference's start has no noise."""
+        del key
+        goal = jnp.asarray(goal, jnp.float32)
+        state = AntNativeState(physics=self._start_bits, goal=goal, time=jnp.zeros((), jnp.int32))
+        return self.observation(self._start_physics, goal), state
+
+    def restart(self, key: jax.Array, state: AntNativeState):
+        """A new episode on the same goal."""
+        return self.reset_to_level(key, state.goal)
+
+    def set_state(self, state: AntNativeState, qpos: jax.Array, qvel: jax.Array):
+        """The same episode moved to ``qpos`` (15,), ``qvel`` (14,) with a cold solver start:
+        (obs, state)."""
+        values = jnp.concatenate([jnp.asarray(qpos), jnp.asarray(qvel)])
+        bits, physics = jax.pure_callback(self._observe_values, (self._bits, self._physics),
+                                          values, vmap_method="broadcast_all")
+        return self.observation(physics, state.goal), state.replace(physics=bits)
+
+    def _observe_values(self, values: np.ndarray):
+        """qpos and qvel (..., nq + nv) -> ``NativeBatch.observe`` of them with a zero warm
+        start."""
+        values = np.asarray(values, np.float64)
+        warm = np.zeros(values.shape[:-1] + (self.model.nv,))
+        return self.host.observe(to_bits(np.concatenate([values, warm], axis=-1)))
+
+    def qpos_qvel(self, state: AntNativeState) -> tuple[np.ndarray, np.ndarray]:
+        """The float64 qpos (..., 15) and qvel (..., 14) of (batched) states, on the host."""
+        values = from_bits(np.asarray(state.physics))
+        nq, nv = self.model.nq, self.model.nv
+        return values[..., :nq], values[..., nq:nq + nv]
+
+    def step(self, key: jax.Array, state: AntNativeState, action: jax.Array):
+        """One control step (no auto-reset: call ``restart`` after ``done``).
 
         Returns:
-            obs (B, obs_dim) float32, the first observations where reset, the current elsewhere.
+            (obs (obs_dim,), state, reward () float32, done () bool, info) with ``info`` holding
+            ``solved`` (the goal was reached) and ``truncated`` (the horizon cut the episode).
         """
-        which = np.arange(self.num_envs) if which is None else np.flatnonzero(which)
-        self.goals[which] = goals[which]
-        if self._feasible is not None:
-            self._goal_ok[:] = np.asarray(self._feasible(self.goals))
-        self._restart(which)
-        self._write_obs()
-        return self.obs
-
-    def set_state(self, qpos: np.ndarray, qvel: np.ndarray, which: np.ndarray | None = None):
-        """Moves environments (all, or where the bool mask ``which`` (B,) is set) to ``qpos``
-        (B, 15), ``qvel`` (B, 14), keeping their goals and step counts. Returns obs (B, obs_dim).
-        """
-        which = np.arange(self.num_envs) if which is None else np.flatnonzero(which)
-        for i in which:
-            self._datas[i].qpos[:] = qpos[i]
-            self._datas[i].qvel[:] = qvel[i]
-            self._refresh(i)
-        self._write_obs()
-        return self.obs
-
-    def step(self, actions: np.ndarray):
-        """One control step of every environment; ``actions`` (B, 8) in [-1, 1].
-
-        Returns:
-            (obs (B, obs_dim) float32, reward (B,) float32, done, solved, truncated (B,) bool).
-            With ``replay``, ``obs`` of an environment whose episode ended is the first of its
-            next episode on the same goal.
-        """
-        # rllab's NormalizedEnv, in place: low + (a + 1) / 2 * (high - low), clipped.
-        np.add(actions, 1.0, out=self._ctrl)
-        self._ctrl *= self._ctrl_half_range
-        self._ctrl += self._ctrl_low
-        np.clip(self._ctrl, self._ctrl_low, self._ctrl_high, out=self._ctrl)
-        slots = iter(self._slots)
-        helpers = [self._pool.submit(self._step_slots, slots) for _ in range(self.nthread - 1)]
-        self._step_slots(slots)
-        for helper in helpers:
-            helper.result()
-        self.time += 1
-
-        np.subtract(self._com_xy, self.goals, out=self._offset)
-        np.hypot(self._offset[:, 0], self._offset[:, 1], out=self._distance)
-        np.less(self._distance, self.task.eps, out=self.solved)
-        self.solved &= self._goal_ok
-        np.isfinite(self._state, out=self._finite)
-        self._finite.all(axis=1, out=self._healthy)
-        np.greater_equal(self._height, HEALTHY_Z_MIN, out=self._mask)
-        self._healthy &= self._mask
-        np.less_equal(self._height, HEALTHY_Z_MAX, out=self._mask)
-        self._healthy &= self._mask
-        # done = solved or unhealthy; truncated = the horizon, when nothing else ended it.
-        np.logical_not(self._healthy, out=self.done)
-        self.done |= self.solved
-        np.greater_equal(self.time, self.task.horizon, out=self.truncated)
-        np.logical_not(self.done, out=self._mask)
-        self.truncated &= self._mask
-        self.done |= self.truncated
-        self.reward[:] = self.solved
-
-        if self.replay and self.done.any():
-            self._restart(np.flatnonzero(self.done))
-        self._write_obs()
-        return self.obs, self.reward, self.done, self.solved, self.truncated
+        del key
+        ctrl = scale_action(jnp.asarray(action, jnp.float32), self._ctrl_low, self._ctrl_high)
+        bits, physics = jax.pure_callback(self.host.advance, (self._bits, self._physics),
+                                          state.physics, ctrl, vmap_method="broadcast_all")
+        time = state.time + 1
+        nq, nv = self.model.nq, self.model.nv
+        com_xy = physics[self._com_index:self._com_index + GOAL_SIZE]
+        solved, terminated, truncated = episode_outcome(
+            self.task, physics[:nq], physics[nq:nq + nv], com_xy, state.goal, time,
+            self._goal_feasible(state.goal))
+        state = AntNativeState(physics=bits, goal=state.goal, time=time)
+        info = {"solved": solved, "truncated": truncated}
+        return (self.observation(physics, state.goal), state, solved.astype(jnp.float32),
+                terminated | truncated, info)

@@ -316,9 +316,25 @@ class PointMaze:
         """A new episode on ``state``'s goal."""
         return self.reset_to_level(key, state.goal)
 
+    @property
+    def goal_low(self) -> tuple[float, float]:
+        return self.task.goal_low
+
+    @property
+    def goal_high(self) -> tuple[float, float]:
+        return self.task.goal_high
+
+    def coverage_goals(self) -> np.ndarray:
+        """(G, 2) float32: the coverage evaluation's grid, 4 x 4 goals per free cell."""
+        return self.layout.coverage_goals()
+
     def achieved(self, obs: jax.Array) -> jax.Array:
         """The goal coordinates observations (..., 6) have reached: their (x, y) (..., 2)."""
         return obs[..., :2]
+
+    def position(self, state: PointState) -> np.ndarray:
+        """The (x, y) a picture of the episode draws (2,): the point's."""
+        return np.asarray(state.qpos)
 
     def feasible(self, goals: jax.Array) -> jax.Array:
         """Whether goals (..., 2) lie in the free space (the reference's ``is_feasible``)."""
