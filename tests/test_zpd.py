@@ -65,18 +65,21 @@ def test_grad_scores_equal_separate_gradients():
     state = curriculum.init(jax.random.PRNGKey(0))
     levels, _ = curriculum.teacher.propose(jax.random.PRNGKey(1), (), 4)
     apply_fn, params = state.protagonist.apply_fn, state.protagonist.params
-    trajectory, end = rollout.collect_on_tasks(jax.random.PRNGKey(2), curriculum.env, apply_fn, params,
-                                               curriculum.net.initial_carry(4), levels, 24)
+    trajectory, end = jax.jit(lambda key, p, tasks: rollout.collect_on_tasks(
+        key, curriculum.env, apply_fn, p, curriculum.net.initial_carry(4), tasks, 24))(
+        jax.random.PRNGKey(2), params, levels)
     batch = ppo.make_batch(trajectory, end, config.ppo)
     loss_fn = lambda p, b: ppo.loss(p, apply_fn, b, config.ppo)[0]
+    # The oracle: each task's gradient taken on its own, by plain autodiff of the loss.
+    gradient_norm = jax.jit(lambda p, b: optax.tree.norm(jax.grad(loss_fn)(p, b)))
 
     norms, batch_norm = jax.jit(lambda p, b: zpd.grad_scores(loss_fn, p, b))(params, batch)
     separate = []
     for k in range(4):
         single = jax.tree_util.tree_map(lambda x: x[:, k:k + 1], batch)
-        separate.append(float(optax.tree.norm(jax.grad(loss_fn)(params, single))))
+        separate.append(float(gradient_norm(params, single)))
     np.testing.assert_allclose(norms, separate, rtol=1e-4)
-    whole = float(optax.tree.norm(jax.grad(loss_fn)(params, batch)))
+    whole = float(gradient_norm(params, batch))
     np.testing.assert_allclose(batch_norm, whole, rtol=1e-4)
     assert np.all(np.asarray(norms) > 0) and len(set(np.round(separate, 6))) == 4
 
