@@ -13,6 +13,7 @@ The ants' modules load MuJoCo, so they are imported when an ant world is built, 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,12 +37,17 @@ def task(name: str):
     raise ValueError(f"unknown goal world {name!r}; known: {', '.join(NAMES)}")
 
 
+@functools.lru_cache(maxsize=None)
 def make(name: str, horizon: int | None = None, *, backend: str = "native",
          wall_contacts: bool = True):
     """The world called ``name`` with episodes of ``horizon`` steps (None: the task's).
 
     backend: the ants' physics, ``native`` or ``mjx``; wall_contacts: the point's contacts with
     the walls (``point.PointMaze``). Each applies only to its kind of world.
+
+    Built once per settings and shared: a world is stateless for its callers (pure functions;
+    the native ants' host pool only caches), and an ant world costs a model compilation, a pool
+    of threads and a forward pass, which every evaluation would otherwise pay again.
     """
     if name in POINT_WORLDS:
         from zone.envs.goals.point import PointMaze
