@@ -181,6 +181,14 @@ def _eval(argv: list[str]) -> int:
         _, rates = coverage_grid(key, config, curriculum,
                                  curriculum.learner.params(state.protagonist), episodes, greedy)
         results = {"eval/coverage": float(rates.mean())}
+    elif config.is_domain_world:
+        from zone.evaluate import domain_evaluation
+
+        episodes = args.episodes or config.domains.eval_episodes
+        results = domain_evaluation(key, state.protagonist.actor_params,
+                                    curriculum.sac.evaluation_apply, curriculum.env, episodes,
+                                    config.domains.eval_greedy if args.greedy is None
+                                    else args.greedy)
     else:
         mazes = args.mazes or config.eval.mazes
         episodes = args.episodes or config.eval.episodes

@@ -88,6 +88,34 @@ def goal_success_rates(key, params, apply_fn: Callable, initial_carry: Callable,
     return solved.reshape(episodes, n).mean(0)
 
 
+def domain_evaluation(key, params, apply_fn: Callable, world, episodes: int,
+                      greedy: bool = True) -> dict[str, float]:
+    """A goal domain's held-out evaluation (CuSP's ``SACTrainer.evaluate``): ``episodes``
+    episodes on each of the world's ``test_cases()``, the first episode on each goal drawn, the
+    deterministic action unless ``greedy`` is off. Returns ``eval/<case>/success`` and
+    ``eval/<case>/return`` (the undiscounted dense return) per case, and their means over the
+    out-of-domain cases' episodes (``eval/ood/*``) and the in-domain ones' (``eval/in/*``).
+    ``apply_fn`` reads (params, obs, first, carry) as the policy networks do and needs no carry
+    (``SAC.evaluation_apply``)."""
+    cases = world.test_cases()
+    goals = jnp.concatenate([case.sample(jax.random.fold_in(key, i), episodes)
+                             for i, case in enumerate(cases)])
+    returns, solved, _ = run_episodes(jax.random.fold_in(key, len(cases)), params, goals, None,
+                                      apply_fn=apply_fn, world=world, greedy=greedy)
+    returns = np.asarray(returns).reshape(len(cases), episodes)
+    solved = np.asarray(solved).reshape(len(cases), episodes).astype(np.float64)
+    results = {}
+    for case, case_returns, case_solved in zip(cases, returns, solved):
+        results[f"eval/{case.name}/success"] = float(case_solved.mean())
+        results[f"eval/{case.name}/return"] = float(case_returns.mean())
+    for group, out_of_domain in (("ood", True), ("in", False)):
+        rows = [i for i, case in enumerate(cases) if case.out_of_domain == out_of_domain]
+        if rows:
+            results[f"eval/{group}/success"] = float(solved[rows].mean())
+            results[f"eval/{group}/return"] = float(returns[rows].mean())
+    return results
+
+
 @functools.partial(jax.jit, static_argnames=("apply_fn", "world", "greedy"))
 def _episode_step(key, params, obs, state, policy_carry, first, *, apply_fn: Callable, world,
                   greedy: bool):
@@ -118,8 +146,8 @@ def episode_states(key, params, apply_fn: Callable, initial_carry, world, task,
 
 
 def print_eval_table(results: dict[str, float], title: str) -> None:
-    """Prints ``eval/<maze>/<metric>`` results as a table, one row per maze (or a goal world's
-    ``eval/coverage``)."""
+    """Prints ``eval/<maze>/<metric>`` results as a table, one row per maze (a goal domain's:
+    per test case and the ood/in means; a goal world's: ``eval/coverage``)."""
     from rich.console import Console
     from rich.table import Table
 
@@ -129,11 +157,14 @@ def print_eval_table(results: dict[str, float], title: str) -> None:
         table.add_row(f"{results['eval/coverage']:.3f}")
         Console().print(table)
         return
+    # A goal domain's cases report success (eval/<case>/success), the mazes a solve rate.
+    rate = "success" if any(k.endswith("/success") for k in results) else "solve_rate"
     table = Table(title=title)
-    for column in ("maze", "solve rate", "return"):
-        table.add_column(column, justify="left" if column == "maze" else "right")
-    mazes = dict.fromkeys(k.split("/")[1] for k in results if k.startswith("eval/"))
-    for maze in mazes:
-        table.add_row(maze, f"{results[f'eval/{maze}/solve_rate']:.3f}",
-                      f"{results[f'eval/{maze}/return']:.3f}")
+    first = "case" if rate == "success" else "maze"
+    for column in (first, rate.replace("_", " "), "return"):
+        table.add_column(column, justify="left" if column == first else "right")
+    names = dict.fromkeys(k.split("/")[1] for k in results if k.startswith("eval/"))
+    for name in names:
+        table.add_row(name, f"{results[f'eval/{name}/{rate}']:.3f}",
+                      f"{results[f'eval/{name}/return']:.3f}")
     Console().print(table)

@@ -246,6 +246,26 @@ def polyak(target, online, tau: float):
     return jax.tree_util.tree_map(lambda t, o: tau * o + (1.0 - tau) * t, target, online)
 
 
+@struct.dataclass
+class SACPolicy:
+    """pi(.|obs) as zone's shared evaluation reads a policy (``zone.evaluate``): indexable over
+    its leading axes, ``sample(seed)`` the squashed Gaussian's sample and ``mode()`` the
+    reference's deterministic action tanh(mean) (its ``dist.mean``, sac.py:121: the squashed
+    Gaussian's median, neither its mode nor its mean). mean, log_std (..., A)."""
+
+    mean: jax.Array
+    log_std: jax.Array
+
+    def __getitem__(self, index) -> "SACPolicy":
+        return SACPolicy(self.mean[index], self.log_std[index])
+
+    def mode(self) -> jax.Array:
+        return jnp.tanh(self.mean)
+
+    def sample(self, seed: jax.Array) -> jax.Array:
+        return squashed_gaussian(self.mean, self.log_std).sample(seed=seed)
+
+
 # -- the learner --------------------------------------------------------------------------------
 
 
@@ -256,8 +276,15 @@ class SAC:
     update, and ``update`` runs as the body of ``jax.lax.scan`` for several per compiled call.
     """
 
-    def __init__(self, obs_dim: int, action_dim: int, config: SACConfig = SACConfig()):
+    def __init__(self, obs_dim: int, action_dim: int, config: SACConfig = SACConfig(),
+                 action_low=None, action_high=None):
         self.obs_dim, self.action_dim, self.config = obs_dim, action_dim, config
+        # An action box other than [-1, 1]: the squashed sample is mapped affinely onto it, and
+        # its log-probs lose sum(log(half width)), as the reference's ``scale_action``
+        # (sac.py:330-343) does for its goal-emitting teacher; the critics see the mapped action.
+        self.action_box = (None if action_low is None else
+                           (jnp.asarray(action_low, jnp.float32),
+                            jnp.asarray(action_high, jnp.float32)))
         self.actor = Actor(config.hidden, action_dim, config.log_std_min, config.log_std_max)
         self.critic = Critic(config.hidden)
         self.target_entropy = (-float(action_dim) if config.target_entropy is None
@@ -296,9 +323,23 @@ class SAC:
         )
 
     def policy(self, actor_params, obs: jax.Array) -> distrax.Distribution:
-        """pi(.|obs): obs (..., obs_dim) -> the tanh-squashed Gaussian, batch shape (...), event
-        (action_dim,)."""
-        return squashed_gaussian(*self.actor.apply(actor_params, obs))
+        """pi(.|obs): obs (..., obs_dim) -> the tanh-squashed Gaussian (mapped onto the action
+        box where one is given), batch shape (...), event (action_dim,)."""
+        squashed = squashed_gaussian(*self.actor.apply(actor_params, obs))
+        if self.action_box is None:
+            return squashed
+        return distrax.Transformed(squashed, distrax.Block(self._onto_box(), ndims=1))
+
+    def _onto_box(self) -> distrax.ScalarAffine:
+        low, high = self.action_box
+        return distrax.ScalarAffine(shift=(high + low) / 2, scale=(high - low) / 2)
+
+    def evaluation_apply(self, actor_params, obs: jax.Array, first: jax.Array, carry):
+        """The actor in the shape of zone's policy networks, for ``zone.evaluate``: (obs (...,
+        obs_dim), first, carry) -> (``SACPolicy``, no value, the carry unchanged); actions in
+        [-1, 1] (a student's, without an action box)."""
+        del first
+        return SACPolicy(*self.actor.apply(actor_params, obs)), None, carry
 
     def q_values(self, critic_params, obs: jax.Array, action: jax.Array) -> jax.Array:
         """Both critics: obs (..., obs_dim), action (..., action_dim) -> (2, ...)."""
@@ -306,12 +347,13 @@ class SAC:
 
     def act(self, key: jax.Array, state: SACState, obs: jax.Array,
             deterministic: bool = False) -> jax.Array:
-        """Actions (..., action_dim) in [-1, 1] for obs (..., obs_dim): a sample of pi, or with
-        ``deterministic`` (a Python bool: static under jit) tanh of the Gaussian's mean, the
-        reference's evaluation action (sac.py:121)."""
+        """Actions (..., action_dim) in [-1, 1] (or the action box) for obs (..., obs_dim): a
+        sample of pi, or with ``deterministic`` (a Python bool: static under jit) tanh of the
+        Gaussian's mean, the reference's evaluation action (sac.py:121)."""
         if deterministic:
             mean, _ = self.actor.apply(state.actor_params, obs)
-            return jnp.tanh(mean)
+            action = jnp.tanh(mean)
+            return action if self.action_box is None else self._onto_box().forward(action)
         return self.policy(state.actor_params, obs).sample(seed=key)
 
     # The losses as functions of the parameters they train, shared by ``update`` and

@@ -18,11 +18,14 @@ from typing import Annotated, Literal, Optional
 
 import tyro
 
+from zone.envs.domains import worlds as domain_worlds
 from zone.envs.goals import worlds as goal_worlds
+from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
 from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
 from zone.teachers.dr import DRConfig
+from zone.teachers.goal_sac import GoalTeacherConfig
 from zone.teachers.goalgan import GoalGANConfig
 from zone.teachers.paired import PAIREDConfig
 from zone.teachers.registry import ALGOS, entry as teacher_entry
@@ -68,9 +71,30 @@ class GradConfig:
     log_norms: Literal["auto", "on", "off"] = "auto"
 
 
-# The goal worlds (``zone.envs.goals.worlds``).
+# The goal worlds (``zone.envs.goals.worlds``) and the goal domains
+# (``zone.envs.domains.worlds``).
 GOAL_WORLDS = goal_worlds.NAMES
-WORLDS = ("maze",) + GOAL_WORLDS
+DOMAIN_WORLDS = domain_worlds.NAMES
+WORLDS = ("maze",) + GOAL_WORLDS + DOMAIN_WORLDS
+
+
+@dataclass(frozen=True)
+class DomainsConfig:
+    """The rounds on a goal domain (``zone.domain_curriculum``): CuSP's settings."""
+
+    horizon: Optional[int] = None
+    """the episodes' length, training and evaluation (None: the domain's, 1000 for the point
+    mass, 999 for the MuJoCo domains)"""
+    difficulty: Literal["success", "return"] = "success"
+    """REJECT's measure (Appendix E): a goal is in the zone when the protagonist's success (or
+    discounted return) is below the antagonist's"""
+    utility: Literal["return", "success"] = "return"
+    """U in regret = U_antagonist - U_protagonist: the discounted dense return (the reference's)
+    or success (Appendix E)"""
+    eval_episodes: int = 10
+    """evaluation episodes per test case (the reference's num_eval_episodes)"""
+    eval_greedy: bool = True
+    """evaluate with the deterministic action tanh(mean) (the reference's)"""
 
 
 @dataclass(frozen=True)
@@ -143,6 +167,15 @@ class TrainConfig:
     gan: GoalGANConfig = field(default_factory=GoalGANConfig)
     trpo: TRPOConfig = field(default_factory=TRPOConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    domains: DomainsConfig = field(default_factory=DomainsConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    """the SAC students of the goal domains"""
+    goal_teacher: GoalTeacherConfig = field(default_factory=GoalTeacherConfig)
+    """PAIRED's goal-emitting SAC teacher on the goal domains"""
+    rounds: Optional[int] = None
+    """updates (teacher rounds) to train; None: as many as total_steps needs at an update's
+    full length (a goal domain's rounds end early when goals are reached, so its presets set
+    rounds)"""
     updates_per_chunk: int = 1
     """updates compiled into one program between two returns to Python (more than one runs them
     in a lax.scan, which XLA's CPU backend runs 1.5-2.5x slower than single updates here)"""
@@ -186,6 +219,8 @@ class TrainConfig:
             return None
         if self.is_goal_world:
             return "success"
+        if self.is_domain_world:
+            return self.domains.difficulty
         if self.reject.criterion != "auto":
             return self.reject.criterion
         return "regret" if self.has_antagonist else "success"
@@ -193,6 +228,10 @@ class TrainConfig:
     @property
     def is_goal_world(self) -> bool:
         return self.world in GOAL_WORLDS
+
+    @property
+    def is_domain_world(self) -> bool:
+        return self.world in DOMAIN_WORLDS
 
     @property
     def variant(self) -> str:
@@ -252,6 +291,12 @@ REFERENCE_WORLD_SETTINGS: dict[str, dict] = {
                  "total_steps": 499 * (5 * 100_000 + ANT_LABEL_STEPS + 10_000),
                  "eval": {"every": 10}, "checkpoint_every": 5, "images_every": 100},
 }
+
+# CuSP's runs on its goal domains (config/train.yaml): one goal per round, 10,000 rounds
+# (num_steps), evaluation every 10 rounds (eval_every), checkpoints every 100 (save_every).
+DOMAIN_REFERENCE = {"num_levels": 1, "rounds": 10_000, "eval": {"every": 10},
+                    "checkpoint_every": 100, "images_every": 100}
+REFERENCE_WORLD_SETTINGS.update({name: DOMAIN_REFERENCE for name in DOMAIN_WORLDS})
 
 PRESETS: dict[str, dict] = {
     "paper": {},

@@ -29,6 +29,7 @@ CHECKPOINT_MAGIC = b"ZONE-CHECKPOINT\n"
 CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.zckpt"
 METRICS_NAME = "metrics.jsonl"
+GOALS_NAME = "goals.jsonl"
 CONFIG_NAME = "config.json"
 RUN_INFO_NAME = "run.json"
 

@@ -22,12 +22,12 @@ import numpy as np
 from zone.curriculum import Curriculum, CurriculumState, ZoneSettings
 from zone.envs.maze.env import Maze
 from zone.envs.maze.render import level_grid, save_gif, save_png, render_state
-from zone.evaluate import episode_states, evaluate, goal_success_rates
+from zone.evaluate import domain_evaluation, episode_states, evaluate, goal_success_rates
 from zone.envs.maze import prefabs
 from zone.nets import make_student
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
-from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME,
+from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, GOALS_NAME, METRICS_NAME, RUN_INFO_NAME,
                             CheckpointError, MetricsLog, finite_only, load_checkpoint, run_info,
                             save_checkpoint, write_atomic)
 from zone.teachers.registry import entry as teacher_entry
@@ -35,7 +35,7 @@ from zone import zpd
 from zone.zpd import RejectConfig
 
 # Config fields a resumed run may change without changing what it computes up to that point.
-RESUMABLE_CHANGES = ("total_steps", "tensorboard", "wandb", "wandb_project")
+RESUMABLE_CHANGES = ("total_steps", "rounds", "tensorboard", "wandb", "wandb_project")
 EVAL_STREAM, GIF_STREAM = 1, 2
 TRAJECTORY_GOALS = 6   # goals of the coverage grid whose final paths a goal run draws
 TIMING_FIELDS = ("sps", "time")
@@ -47,6 +47,8 @@ def build_curriculum(config: TrainConfig):
     goal world)."""
     if config.is_goal_world:
         return build_goal_curriculum(config)
+    if config.is_domain_world:
+        return build_domain_curriculum(config)
     maze = config.maze
     env = Maze(max_steps=maze.max_steps, view_size=maze.view_size)
     teacher_info = teacher_entry(config.algo)
@@ -123,6 +125,32 @@ def build_goal_curriculum(config: TrainConfig):
                           num_envs, settings)
 
 
+def domain_world(config: TrainConfig):
+    """The goal domain of a domain config (``zone.envs.domains.worlds``)."""
+    from zone.envs.domains import worlds
+    return worlds.make(config.world, config.domains.horizon)
+
+
+def build_domain_curriculum(config: TrainConfig):
+    """PAIRED (or GRAD-only) with SAC students on a goal domain (``zone.domain_curriculum``)."""
+    from zone.domain_curriculum import DomainCurriculum, DomainLoopSettings
+    from zone.learners.sac import SAC
+
+    world = domain_world(config)
+    teacher_info = teacher_entry(config.algo)
+    grad_mode = None
+    if config.uses_grad:
+        grad_mode = teacher_info.grad_mode or config.grad.mode
+    settings = DomainLoopSettings(
+        num_goals=config.num_levels, reject=config.uses_reject,
+        difficulty=config.domains.difficulty, utility=config.domains.utility,
+        grad_mode=grad_mode, grad_weight=config.grad.weight, grad_norms=config.logs_grad_norms,
+        filter_teacher=config.reject.filter_teacher,
+        train_when_all_rejected=config.reject.train_when_all_rejected)
+    sac = SAC(world.observation_space.shape[0], world.action_space.shape[0], config.sac)
+    return DomainCurriculum(world, teacher_info.build(config), sac, settings)
+
+
 def _criterion(name: str, reject: RejectConfig):
     """The difficulty criterion ``name`` as a function of the task scores."""
     if name == "regret":
@@ -135,10 +163,25 @@ def _criterion(name: str, reject: RejectConfig):
 
 
 def updates_for(config: TrainConfig) -> int:
-    """The number of updates a run of ``config`` trains (total_steps rounded up to updates)."""
+    """The number of updates a run of ``config`` trains: ``rounds``, or total_steps rounded up
+    to updates."""
+    if config.rounds is not None:
+        return config.rounds
+    if config.is_domain_world:
+        return math.ceil(config.total_steps / (config.num_levels * domain_world(config).max_steps))
     per_update = (build_goal_curriculum(config).steps_per_update if config.is_goal_world
                   else config.num_levels * config.ppo.num_steps)
     return math.ceil(config.total_steps / per_update)
+
+
+def domain_goal_rows(snapshots, first: int) -> list[dict]:
+    """One ``goals.jsonl`` row per round of a chunk of goal-domain rounds (``DomainSnapshot``
+    with a leading axis over the chunk's rounds, the first of which follows update ``first``)."""
+    goals, accept, regret = (np.asarray(x) for x in (snapshots.goals, snapshots.accept,
+                                                    snapshots.regret))
+    return [{"update": first + j + 1, "goals": goals[j].tolist(),
+             "accept": accept[j].tolist(), "regret": regret[j].tolist()}
+            for j in range(goals.shape[0])]
 
 
 def _every_chunks(updates: int, chunk: int) -> int:
@@ -157,6 +200,8 @@ class _SeedRun:
     def __init__(self, config: TrainConfig, run_dir: Path):
         self.config, self.run_dir = config, Path(run_dir)
         self.log = MetricsLog(self.run_dir / METRICS_NAME)
+        # A goal domain's proposed goals, every round (the pictures and the report draw them).
+        self.goals = MetricsLog(self.run_dir / GOALS_NAME)
         self.writer = None
         self.wandb = None
 
@@ -168,6 +213,7 @@ class _SeedRun:
             state, update = load_checkpoint(checkpoint, fresh, config_dict, RESUMABLE_CHANGES,
                                             upgrade=config_lib.with_defaults)
             self.log.truncate_after(update)
+            self.goals.truncate_after(update)
             config_lib.save(self.config, run_dir / CONFIG_NAME)
             return state, update
         if not resume and (checkpoint.exists() or self.log.path.exists()):
@@ -176,6 +222,7 @@ class _SeedRun:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "images").mkdir(exist_ok=True)
         self.log.truncate_after(0)
+        self.goals.truncate_after(0)
         config_lib.save(self.config, run_dir / CONFIG_NAME)
         write_atomic(run_dir / RUN_INFO_NAME,
                      json.dumps(run_info(self.config.variant), indent=2).encode())
@@ -285,11 +332,16 @@ class Trainer:
             while update < self.num_updates:
                 length = min(self.chunk, self.num_updates - update)
                 chunk_fn = self._compile(length)
+                steps_before = self._steps_so_far()
                 started = time.perf_counter()
                 self.state, metrics, levels = chunk_fn(self.state)
                 metrics, levels = jax.device_get((metrics, levels))
                 elapsed = time.perf_counter() - started
-                sps = length * steps_per_update * len(self.runs) / elapsed
+                # A domain's rounds report the steps they took; the others take a fixed number.
+                counted = metrics.pop("env_steps", None)
+                chunk_steps = (length * steps_per_update * len(self.runs) if counted is None
+                               else float(np.sum(counted[..., -1] - steps_before)))
+                sps = chunk_steps / elapsed
                 first = update
                 update += length
                 chunk_index = update // self.chunk
@@ -297,16 +349,21 @@ class Trainer:
                 for i, run in enumerate(self.runs):
                     seed_metrics = ({k: v[i] for k, v in metrics.items()} if self.batched
                                     else metrics)
-                    rows = [{"update": first + j + 1, "env_steps": (first + j + 1) * steps_per_update,
+                    steps = ([(first + j + 1) * steps_per_update for j in range(length)]
+                             if counted is None else
+                             [int(v) for v in (counted[i] if self.batched else counted)])
+                    rows = [{"update": first + j + 1, "env_steps": steps[j],
                              "sps": sps, "time": elapsed / length,
                              **{k: float(v[j]) for k, v in seed_metrics.items()}}
                             for j in range(length)]
                     if final or chunk_index % eval_chunks == 0:
                         last_eval[i] = self.evaluate(update, i)
                         rows[-1].update(last_eval[i])
+                    seed_levels = (jax.tree_util.tree_map(lambda x: x[i], levels)
+                                   if self.batched else levels)
+                    if config.is_domain_world:
+                        run.goals.append(domain_goal_rows(seed_levels, first))
                     if final or chunk_index % image_chunks == 0:
-                        seed_levels = (jax.tree_util.tree_map(lambda x: x[i], levels)
-                                       if self.batched else levels)
                         self._save_tasks(seed_levels, run, update)
                     run.write(rows)
                     if final or chunk_index % checkpoint_chunks == 0:
@@ -316,6 +373,12 @@ class Trainer:
         for run in self.runs:
             run.close()
         return last_eval[0]
+
+    def _steps_so_far(self):
+        """The protagonists' steps so far where the curriculum counts them (a goal domain's
+        rounds), per seed; None elsewhere."""
+        steps = getattr(self.state, "student_steps", None)
+        return None if steps is None else np.asarray(steps)[..., 0]
 
     def _compile(self, length: int):
         """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it)."""
@@ -335,12 +398,28 @@ class Trainer:
                                                     EVAL_STREAM), update)
         if config.is_goal_world:
             return self._coverage(key, update, i)
+        if config.is_domain_world:
+            return domain_evaluation(key, protagonist.actor_params,
+                                     self.curriculum.sac.evaluation_apply, self.curriculum.env,
+                                     config.domains.eval_episodes, config.domains.eval_greedy)
         return evaluate(key, protagonist.params, protagonist.apply_fn,
                         self.curriculum.net.initial_carry, config.maze.view_size,
                         config.eval.mazes, config.eval.episodes, config.eval.greedy)
 
     def _save_tasks(self, tasks, run: _SeedRun, update: int) -> None:
-        """A picture of an update's tasks: the maze levels, or the goals coloured by label."""
+        """A picture of an update's tasks: the maze levels, the goals coloured by label, or a
+        goal domain's goals of the rounds since the last picture."""
+        if run.config.is_domain_world:
+            from zone.envs.domains import worlds
+            from zone.report.domains import domain_goals_png
+            since = update - run.config.images_every
+            rows = [row for row in run.goals.read() if row["update"] > since]
+            goals = np.concatenate([np.asarray(row["goals"]) for row in rows])
+            accept = np.concatenate([np.asarray(row["accept"]) for row in rows])
+            domain_goals_png(worlds.scene(run.config.world), goals, accept,
+                             run.run_dir / "images" / f"goals_{update:07d}.png",
+                             f"rounds {max(since, 0) + 1}-{update}")
+            return
         if not run.config.is_goal_world:
             save_png(level_grid(tasks), run.run_dir / "images" / f"levels_{update:07d}.png")
             return
@@ -385,6 +464,8 @@ class Trainer:
         goal world, a picture of its paths towards a few goals of the coverage grid)."""
         if self.config.is_goal_world:
             return [self._save_trajectories(i, run) for i, run in enumerate(self.runs)]
+        if self.config.is_domain_world:
+            return []
         paths = []
         for i, run in enumerate(self.runs):
             config, protagonist = run.config, self.seed_state(i).protagonist

@@ -11,12 +11,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
+from zone.envs.domains import worlds as domain_worlds
 from zone.teachers.base import Teacher
 from zone.teachers.dr import DomainRandomisation
 from zone.teachers.goalgan import GoalGAN
 from zone.teachers.paired import PAIREDTeacher
 
 ZONES = ("none", "reject", "grad", "reject+grad")
+# Du et al.'s goal domains, where PAIRED's teacher is SAC.
+DOMAINS = domain_worlds.NAMES
 
 
 @dataclass(frozen=True)
@@ -43,7 +46,18 @@ def _dr(config) -> Teacher:
 
 
 def _paired(config) -> Teacher:
+    if config.is_domain_world:
+        return _goal_sac(config)
     return PAIREDTeacher(config.maze.height, config.maze.width, config.paired)
+
+
+def _goal_sac(config):
+    """PAIRED's goal-emitting SAC teacher on a goal domain (``zone.teachers.goal_sac``)."""
+    from zone.envs.domains import worlds  # the domains load only for the runs that use them
+    from zone.teachers.goal_sac import GoalTeacher
+    world = worlds.make(config.world, config.domains.horizon)
+    state_dim = world.observation_space.shape[0] - len(world.goal_low)
+    return GoalTeacher(config.goal_teacher, state_dim, world.goal_low, world.goal_high)
 
 
 def _goalgan(config) -> Teacher:
@@ -55,10 +69,12 @@ def _goalgan(config) -> Teacher:
 TEACHERS: dict[str, TeacherEntry] = {
     "dr": TeacherEntry(build=_dr, learns=False, antagonist=False, zones=("none", "reject"),
                        base="dr", why_not="DR's teacher does not learn, so GRAD has nothing to reward"),
-    "paired": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=ZONES, base="paired"),
+    "paired": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=ZONES, base="paired",
+                           worlds=("maze",) + DOMAINS),
     "grad-only": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=("none", "reject"),
                               base="paired", grad_mode="grad_only",
-                              why_not="GRAD-only already pays the teacher GRAD alone"),
+                              why_not="GRAD-only already pays the teacher GRAD alone",
+                              worlds=("maze",) + DOMAINS),
     "goalgan": TeacherEntry(build=_goalgan, learns=False, antagonist=False,
                             zones=("none", "reject"), base="goalgan",
                             why_not="Goal GAN's teacher learns from labels, not a reward, so GRAD "

@@ -76,6 +76,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from zone.envs.base import Box
+from zone.envs.domains import cases
 
 # point_mass.xml: <option timestep="0.02">, the sphere's mass=".3", the joints' damping="1" and
 # range="-.29 .29", the motors' gear=".1" and ctrlrange="-1 1".
@@ -273,6 +274,12 @@ class PointMassDomain:
         info = {"solved": solved, "truncated": truncated}
         return (self.observe(state), state, (-distance).astype(jnp.float32), solved | truncated,
                 info)
+
+    def test_cases(self) -> tuple[cases.TestCase, ...]:
+        """CuSP's point-mass evaluation cases (``get_test_cases``): ``random_OOD`` and
+        ``random``."""
+        return (cases.TestCase("random_OOD", True, sample_test_goals),
+                cases.in_domain(self.goal_low, self.goal_high))
 
     def task_metrics(self, goals: jax.Array) -> dict:
         """Of a batch of goals (K, 2): mean distance from the start ("goal_distance") and the

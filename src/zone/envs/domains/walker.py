@@ -42,6 +42,7 @@ import numpy as np
 from flax import struct
 
 from zone.envs.base import Box
+from zone.envs.domains import cases
 from zone.envs.mujoco_host import NativePhysics
 
 WALKER_XML = "walker.xml"
@@ -220,6 +221,16 @@ class WalkerDomain:
         """Mean x and |z| of goals (K, 2) (the distance walked and the height asked for)."""
         goals = jnp.asarray(goals, jnp.float32)
         return {"goal_x": goals[:, 0].mean(), "goal_abs_z": jnp.abs(goals[:, 1]).mean()}
+
+    def test_cases(self) -> tuple[cases.TestCase, ...]:
+        """CuSP's walker evaluation cases (``get_test_cases``): ``random_OOD``, the fixed
+        ``top_right_OOD`` (20, 0.2) and ``right_mid_OOD`` (20, 0), and ``random``."""
+        top_right, right_mid = self.task.test_cases
+        return (cases.TestCase("random_OOD", True,
+                               cases.uniform(self.task.test_low, self.task.test_high)),
+                cases.TestCase("top_right_OOD", True, cases.fixed(top_right)),
+                cases.TestCase("right_mid_OOD", True, cases.fixed(right_mid)),
+                cases.in_domain(self.task.goal_low, self.task.goal_high))
 
     def in_domain_goals(self, key: jax.Array, n: int) -> jax.Array:
         """n goals (n, 2) uniform on the teacher's box."""

@@ -1,0 +1,380 @@
+"""Algorithm 1 on the continuous goal domains (point mass, walker, reach, toss) with SAC students,
+as CuSP (Du et al. 2022, yuqingd/cusp: ``cusp.py`` ``play_cusp``, ``agents/sac_trainer.py``
+``generate_traj``) runs PAIRED there, with ZONE on it. One update is one of the reference's
+rounds:
+
+    propose K goals -> the antagonist and the protagonist each play one training episode per
+    goal, learning as they go -> score each goal (regret; REJECT's difficulty) -> REJECT: the
+    protagonist's episodes on rejected goals are kept out of its replay buffer -> train the
+    teacher on the round's goals, paid regret (GRAD: times the protagonist's gradient norm)
+
+The students learn online, as the reference's: each step of an episode takes one SAC update
+(before the environment step, on a batch of the student's replay buffer) once the student has
+taken more than ``num_seed_steps`` steps, then writes the step's transition to the buffer
+(``not_done`` is 0 only where the goal was reached: the episode's end at the horizon is a cut,
+bootstrapped). An episode runs until the goal is reached or the world's horizon. The two
+students' episodes do not depend on each other within a round, so they run side by side (a
+``vmap`` over the pair, protagonist first): the same numbers as the reference's antagonist-then-
+protagonist order. With K goals the K episodes of a student run as one batch of environments and
+each batch step takes one update (K = 1 is the reference's, one update per environment step).
+
+Scores per goal: U = the discounted dense return of the episode (gamma of the students' SAC),
+or its success (``utility``); regret = U_antagonist - U_protagonist, unclipped (the reference's)
+unless the teacher clips it. REJECT's difficulty (``difficulty``, Appendix E's choice) is success
+by default, as the paper uses here: a goal is in the zone when the protagonist's success is below
+the antagonist's (success-regret > 0); ``return`` compares the discounted returns instead. The
+criterion is evaluated in every variant, so the rejection rate is logged for PAIRED too.
+
+What REJECT removes, exactly: the protagonist's transitions of a rejected goal's episode never
+enter its replay buffer. The protagonist's episode transitions are therefore held back until the
+round's verdict (in every REJECT variant; without REJECT they enter as they happen, as the
+reference's), then the kept episodes are written, each rejected episode's place taken by a kept
+episode drawn with replacement (REJECT's upsampling; with K = 1 there is nothing to draw from, so
+a rejected round adds nothing). The updates themselves run during the episode as in every
+variant, on the buffer as it was: REJECT changes the data, not the amount of learning. The
+teacher learns only from the kept goals (``filter_teacher``, as on the maze). Every step the
+students take counts in ``env_steps`` (the protagonist's steps), rejected ones included.
+
+GRAD: the norm of the gradient of the protagonist's SAC actor and critic losses on each goal's
+episode alone (``SAC.loss_gradient_norms``, the losses averaged over that episode's steps), at
+the protagonist's parameters after its episode (the parameters that next learn from those
+steps). The teacher's reward combines it with regret: ``multiply`` (regret x norm, the paper's
+dense-reward form), ``add`` or ``grad_only``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Literal, Optional
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from zone import tree, zpd
+from zone.learners import replay
+from zone.learners.sac import SAC, SACState
+from zone.teachers.goal_sac import GoalTeacher
+
+PROTAGONIST, ANTAGONIST = 0, 1
+NUM_STUDENTS = 2
+
+
+@dataclass(frozen=True)
+class DomainLoopSettings:
+    """The round's settings (see the module's docstring).
+
+    num_goals: K, goals per round. reject: REJECT. difficulty: REJECT's measure (success or
+    return). utility: U in regret (return: the discounted dense return, or success).
+    grad_mode: GRAD's combination (None: no GRAD). grad_weight: ``add``'s weight. grad_norms:
+    compute the norms for the logs where GRAD does not need them. filter_teacher: the teacher
+    learns from the kept goals only (with REJECT). train_when_all_rejected: with nothing kept,
+    write the round's episodes anyway.
+    """
+
+    num_goals: int = 1
+    reject: bool = False
+    difficulty: Literal["success", "return"] = "success"
+    utility: Literal["return", "success"] = "return"
+    grad_mode: Optional[zpd.GradMode] = None
+    grad_weight: float = 1.0
+    grad_norms: bool = True
+    filter_teacher: bool = True
+    train_when_all_rejected: bool = False
+
+
+@struct.dataclass
+class DomainCurriculumState:
+    """What a run carries between rounds: the students' SAC states and replay buffers (leading
+    axis 2, protagonist first), each student's environment steps so far (2,), the teacher."""
+
+    students: SACState
+    buffers: replay.ReplayBuffer
+    student_steps: jax.Array
+    teacher: Any
+    key: jax.Array
+    update: jax.Array
+
+    @property
+    def protagonist(self) -> SACState:
+        return jax.tree_util.tree_map(lambda x: x[PROTAGONIST], self.students)
+
+
+@struct.dataclass
+class Episodes:
+    """A student's K episodes of a round: every step's transition (T, K) (``alive`` (T, K): the
+    step belongs to the episode), and per episode success, return, discounted return, length
+    (K,)."""
+
+    transitions: replay.Transition
+    alive: jax.Array
+    success: jax.Array
+    returns: jax.Array
+    discounted: jax.Array
+    length: jax.Array
+
+
+@struct.dataclass
+class DomainSnapshot:
+    """A round's goals (K, d), regret, REJECT's verdict and both students' success (K,)."""
+
+    goals: jax.Array
+    regret: jax.Array
+    accept: jax.Array
+    protagonist_success: jax.Array
+    antagonist_success: jax.Array
+
+
+def split_grid(key: jax.Array, rows: int, columns: int) -> jax.Array:
+    """rows x columns independent keys, shaped (rows, columns, ...) (either kind of key)."""
+    keys = jax.random.split(key, rows * columns)
+    return keys.reshape((rows, columns) + keys.shape[1:])
+
+
+class DomainCurriculum:
+    """Binds a goal domain, the goal teacher and two SAC students into the round.
+
+    Args:
+        world: a domain of ``zone.envs.domains`` (``reset_to_level``, ``step``, ``max_steps``,
+            ``goal_low``/``goal_high``; the goal is the observation's last d values and the rest
+            is the state the teacher sees).
+        teacher: ``zone.teachers.goal_sac.GoalTeacher``.
+        sac: the students' ``SAC`` (both students share its settings).
+        settings: ``DomainLoopSettings``.
+    """
+
+    def __init__(self, world, teacher: GoalTeacher, sac: SAC,
+                 settings: DomainLoopSettings = DomainLoopSettings()):
+        self.env, self.teacher, self.sac, self.settings = world, teacher, sac, settings
+        self.num_goals = settings.num_goals
+        self.num_steps = world.max_steps
+        self.goal_dim = len(world.goal_low)
+        self.obs_dim = world.observation_space.shape[0]
+        self.action_dim = world.action_space.shape[0]
+
+    @property
+    def steps_per_update(self) -> int:
+        """The protagonist's most steps in a round (K x horizon); rounds that end early take
+        fewer, and the logs count the steps taken."""
+        return self.num_goals * self.num_steps
+
+    @property
+    def counts_steps(self) -> bool:
+        """The rounds report the steps they took (``env_steps`` in their metrics)."""
+        return True
+
+    # -- set-up -------------------------------------------------------------------------------
+
+    def init(self, key: jax.Array) -> DomainCurriculumState:
+        """Fresh students (independent keys), empty buffers, a fresh teacher."""
+        student_key, teacher_key, run_key = jax.random.split(key, 3)
+        # One init per student, stacked (``SAC.init`` explains why not a vmap).
+        students = [self.sac.init(k) for k in jax.random.split(student_key, NUM_STUDENTS)]
+        buffer = replay.init(self.sac.config.replay_capacity, self.obs_dim, self.action_dim)
+        return DomainCurriculumState(
+            students=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *students),
+            buffers=jax.tree_util.tree_map(lambda x: jnp.stack([x] * NUM_STUDENTS), buffer),
+            student_steps=jnp.zeros(NUM_STUDENTS, jnp.int32),
+            teacher=self.teacher.init(teacher_key),
+            key=run_key, update=jnp.zeros((), jnp.int32))
+
+    def initial_state(self, key: jax.Array) -> jax.Array:
+        """The start's observation without the goal: what the teacher reads (state_dim,)."""
+        obs, _ = self.env.reset_to_level(key, jnp.zeros(self.goal_dim, jnp.float32))
+        return obs[:-self.goal_dim]
+
+    # -- one round ----------------------------------------------------------------------------
+
+    def update(self, state: DomainCurriculumState):
+        """One round. Returns the new state, scalar metrics and a ``DomainSnapshot``."""
+        (key, start_key, propose_key, play_key, reject_key, grad_key,
+         teacher_key) = jax.random.split(state.key, 7)
+        s, k = self.settings, self.num_goals
+
+        # Generate tasks.
+        goals, proposal = self.teacher.propose(propose_key, state.teacher,
+                                               self.initial_state(start_key), k)
+
+        # The students play them, learning as they go; the protagonist's steps are held back
+        # for REJECT's verdict.
+        holds = jnp.array([s.reject, False])
+        students, buffers, steps, episodes, learner = self._play(
+            play_key, state.students, state.buffers, state.student_steps, goals, holds)
+        mine = jax.tree_util.tree_map(lambda x: x[PROTAGONIST], episodes)
+        theirs = jax.tree_util.tree_map(lambda x: x[ANTAGONIST], episodes)
+
+        # Evaluate tasks: regret and REJECT's difficulty.
+        regret = self._measure(theirs, s.utility) - self._measure(mine, s.utility)
+        accept = zpd.positive_regret(self._measure(theirs, s.difficulty)
+                                     - self._measure(mine, s.difficulty))
+        protagonist = jax.tree_util.tree_map(lambda x: x[PROTAGONIST], students)
+        zone_metrics = {"zone/rejection_rate": zpd.rejection_rate(accept)}
+        if s.reject:
+            kept_buffer, kept = self._write_kept(reject_key, jax.tree_util.tree_map(
+                lambda x: x[PROTAGONIST], buffers), mine, accept)
+            buffers = jax.tree_util.tree_map(lambda all_, one: all_.at[PROTAGONIST].set(one),
+                                             buffers, kept_buffer)
+            zone_metrics["zone/kept_steps"] = kept
+
+        # Train the teacher: regret, with GRAD the protagonist's gradient norms.
+        reward = self.teacher.reward(regret)
+        if s.grad_mode is not None or s.grad_norms:
+            norms = self.grad_norms(grad_key, protagonist, mine)
+            zone_metrics["zone/grad_norm"] = norms.mean()
+            if s.grad_mode is not None:
+                reward = zpd.teacher_reward(reward, norms, s.grad_mode, s.grad_weight)
+        keep = accept if (s.reject and s.filter_teacher) else jnp.ones(k, jnp.bool_)
+        teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal,
+                                                       reward, keep)
+
+        metrics = {
+            "env_steps": steps[PROTAGONIST].astype(jnp.float32),
+            **self._episode_metrics("student", mine),
+            **self._episode_metrics("antagonist", theirs),
+            **{f"learner/{name}": v[PROTAGONIST] for name, v in learner.items()},
+            **zone_metrics,
+            "teacher/regret": regret.mean(),
+            "teacher/reward": reward.mean(),
+            **{f"teacher/{name}": v for name, v in self.env.task_metrics(goals).items()},
+            **{f"teacher/sac_{name}": v for name, v in teacher_metrics.items()},
+        }
+        state = DomainCurriculumState(students=students, buffers=buffers, student_steps=steps,
+                                      teacher=teacher, key=key, update=state.update + 1)
+        return state, metrics, DomainSnapshot(goals=goals, regret=regret, accept=accept,
+                                              protagonist_success=mine.success,
+                                              antagonist_success=theirs.success)
+
+    # -- the pieces ---------------------------------------------------------------------------
+
+    def _play(self, key, students: SACState, buffers: replay.ReplayBuffer, steps, goals, holds):
+        """Both students' K episodes on ``goals`` (K, d), side by side (every argument but the
+        goals with the students' leading axis 2). Each batch step: a student whose episodes are
+        not all over, past its seed steps, takes an update; then the environments step and the
+        transitions of live episodes go to its buffer unless it ``holds`` them. Returns
+        (students, buffers, steps, ``Episodes`` and the updates' mean metrics, each with the
+        leading axis 2).
+
+        The loop is one ``while_loop`` over the pair rather than a ``vmap`` of one student's:
+        a batched loop would select between the old and the new buffer (millions of rows) at
+        every step."""
+        k, horizon, gamma = self.num_goals, self.num_steps, self.sac.config.gamma
+        batch_size, seed_steps = self.sac.config.batch_size, self.sac.config.num_seed_steps
+        pair = NUM_STUDENTS
+        reset_key, loop_key = jax.random.split(key)
+        obs, env_state = jax.vmap(jax.vmap(self.env.reset_to_level), in_axes=(0, None))(
+            split_grid(reset_key, pair, k), goals)
+        act = jax.vmap(self.sac.act)
+        learn = jax.vmap(self.sac.update)
+        sample = jax.vmap(replay.sample, in_axes=(0, 0, None))
+        env_step = jax.vmap(jax.vmap(self.env.step))
+        add = jax.vmap(replay.add)
+        empty = replay.Transition(
+            obs=jnp.zeros((horizon, pair, k, self.obs_dim)),
+            action=jnp.zeros((horizon, pair, k, self.action_dim)),
+            reward=jnp.zeros((horizon, pair, k)),
+            next_obs=jnp.zeros((horizon, pair, k, self.obs_dim)),
+            not_done=jnp.zeros((horizon, pair, k)))
+        metric_shapes = jax.eval_shape(
+            lambda: learn(jnp.stack([loop_key] * pair), students,
+                          sample(jnp.stack([loop_key] * pair), buffers, batch_size)))[1]
+        metric_sums = jax.tree_util.tree_map(lambda m: jnp.zeros(m.shape, m.dtype), metric_shapes)
+
+        def running(carry):
+            t, alive = carry[0], carry[6]
+            return (t < horizon) & alive.any()
+
+        def step(carry):
+            (t, students, buffers, steps, obs, env_state, alive, success, returns, discounted,
+             length, stored, metric_sums, updates) = carry
+            act_key, sample_key, update_key, env_key = jax.random.split(
+                jax.random.fold_in(loop_key, t), 4)
+            act_key, sample_key, update_key = (jax.random.split(x, pair)
+                                               for x in (act_key, sample_key, update_key))
+            action = act(act_key, students, obs)
+            learns = alive.any(axis=1) & (steps > seed_steps) & (buffers.size > 0)
+            learned, metrics = learn(update_key, students, sample(sample_key, buffers, batch_size))
+            students = tree.where(learns, learned, students)
+            metric_sums = jax.tree_util.tree_map(
+                lambda total, m: total + jnp.where(learns, m, 0.0), metric_sums, metrics)
+            next_obs, env_state, reward, done, info = env_step(
+                split_grid(env_key, pair, k), env_state, action)
+            transition = replay.Transition(obs=obs, action=action, reward=reward,
+                                           next_obs=next_obs,
+                                           not_done=1.0 - info["solved"].astype(jnp.float32))
+            buffers = add(buffers, transition, alive & ~holds[:, None])
+            stored = jax.tree_util.tree_map(lambda all_, x: all_.at[t].set(x), stored, transition)
+            live = alive.astype(jnp.float32)
+            return (t + 1, students, buffers, steps + alive.sum(axis=1, dtype=jnp.int32),
+                    next_obs, env_state, alive & ~done, success | (alive & info["solved"]),
+                    returns + live * reward, discounted + live * gamma ** t * reward,
+                    length + alive, stored, metric_sums, updates + learns)
+
+        zeros = jnp.zeros((pair, k))
+        start = (jnp.zeros((), jnp.int32), students, buffers, steps, obs, env_state,
+                 jnp.ones((pair, k), jnp.bool_), jnp.zeros((pair, k), jnp.bool_), zeros, zeros,
+                 jnp.zeros((pair, k), jnp.int32), empty, metric_sums,
+                 jnp.zeros(pair, jnp.int32))
+        (_, students, buffers, steps, _, _, _, success, returns, discounted, length, stored,
+         metric_sums, updates) = jax.lax.while_loop(running, step, start)
+        alive = jnp.arange(horizon)[None, :, None] < length[:, None, :]
+        learner = {name: jnp.where(updates > 0, total / jnp.maximum(updates, 1), jnp.nan)
+                   for name, total in metric_sums.items()}
+        learner["updates"] = updates.astype(jnp.float32)
+        per_student = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), stored)
+        return (students, buffers, steps,
+                Episodes(transitions=per_student, alive=alive, success=success, returns=returns,
+                         discounted=discounted, length=length), learner)
+
+    @staticmethod
+    def _measure(episodes: Episodes, measure: str) -> jax.Array:
+        """Per goal (K,): the episode's success (0 or 1) or its discounted return."""
+        if measure == "success":
+            return episodes.success.astype(jnp.float32)
+        return episodes.discounted
+
+    def _write_kept(self, key, buffer: replay.ReplayBuffer, episodes: Episodes, accept):
+        """REJECT: the protagonist's held episodes written to its buffer, the kept ones only,
+        each rejected one's place taken by a kept one (with nothing kept: none, unless
+        ``train_when_all_rejected``: all). Returns (buffer, the share of the round's steps
+        written)."""
+        indices = zpd.refill_indices(key, accept)
+        chosen = jax.tree_util.tree_map(lambda x: jnp.take(x, indices, axis=1),
+                                        episodes.transitions)
+        writes = accept.any() | self.settings.train_when_all_rejected
+        mask = jnp.take(episodes.alive, indices, axis=1) & writes
+        flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), chosen)
+        buffer = replay.add(buffer, flat, mask=mask.reshape(-1))
+        taken = jnp.maximum(episodes.alive.sum(), 1)
+        return buffer, mask.sum() / taken
+
+    def grad_norms(self, key, student: SACState, episodes: Episodes) -> jax.Array:
+        """GRAD's per-goal norms (K,): the protagonist's actor and critic loss gradients on each
+        goal's episode alone (``SAC.loss_gradient_norms`` on its steps)."""
+        def one(episode_key, transitions, alive):
+            task = jnp.where(alive, 0, 1)
+            return self.sac.loss_gradient_norms(episode_key, student, transitions, task, 1)[0]
+
+        per_goal = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), episodes.transitions)
+        return jax.vmap(one)(jax.random.split(key, self.num_goals), per_goal,
+                             episodes.alive.T)
+
+    @staticmethod
+    def _episode_metrics(prefix: str, episodes: Episodes) -> dict:
+        return {f"{prefix}/return": episodes.returns.mean(),
+                f"{prefix}/discounted_return": episodes.discounted.mean(),
+                f"{prefix}/solve_rate": episodes.success.mean(),
+                f"{prefix}/episode_length": episodes.length.mean()}
+
+    def run(self, state: DomainCurriculumState, num_updates: int):
+        """``num_updates`` rounds in one program: the state, the metrics and the snapshots of
+        every round, stacked (a round proposes few goals, and the pictures draw them all)."""
+        if num_updates == 1:
+            state, metrics, snapshot = self.update(state)
+            return state, *jax.tree_util.tree_map(lambda x: x[None], (metrics, snapshot))
+
+        def body(state, _):
+            state, metrics, snapshot = self.update(state)
+            return state, (metrics, snapshot)
+
+        state, (metrics, snapshots) = jax.lax.scan(body, state, None, length=num_updates)
+        return state, metrics, snapshots
