@@ -116,6 +116,9 @@ SIZES = {
     # name: (hidden layers, batch, default timed steps)
     "reference": ((1024, 1024), 1024, 100),
     "cpu": ((256, 256), 256, 2000),
+    # Not in the default list: networks so small that the loop's own cost (dispatch, host round
+    # trips, the environment, the buffer) is most of a step.
+    "tiny": ((16, 16), 16, 2000),
 }
 LIBRARIES = ("zone", "sbx", "rejax")
 TARGET_RATIO = 1.5
@@ -150,6 +153,22 @@ def setup_venv(venv: Path, force: bool) -> Path:
 
 
 # -- the measurements (run inside the venv) -----------------------------------------------------
+
+
+def timed(stretch, updates_done, repeats: int) -> dict:
+    """Runs ``stretch()`` (one timed stretch of steps) ``repeats`` times; ``updates_done()`` reads
+    the learner's update counter. Returns the fastest stretch's wall seconds, its process CPU
+    seconds (all threads) and the updates it did."""
+    best = None
+    for _ in range(repeats):
+        before = updates_done()
+        wall, cpu = time.perf_counter(), time.process_time()
+        stretch()
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        if best is None or wall < best["seconds"]:
+            best = {"seconds": wall, "cpu_seconds": cpu,
+                    "updates_in_timed_stretch": updates_done() - before}
+    return best
 
 
 def size_settings(size: str):
@@ -200,16 +219,20 @@ def measure_zone(size: str, steps: int, repeats: int, buffer_steps: int) -> dict
              world_state)
     carry = jax.block_until_ready(program(False, LEARNING_STARTS)(carry, seed_key))
     learn = program(True, steps)
-    carry = jax.block_until_ready(learn(carry, keys[0]))  # compile, warm up
-    best, updates = math.inf, 0
-    for key in keys[1:]:
-        before = int(carry[0].step)
-        start = time.perf_counter()
-        carry = jax.block_until_ready(learn(carry, key))
-        best = min(best, time.perf_counter() - start)
-        updates = int(carry[0].step) - before
-    return {"seconds": best, "updates_in_timed_stretch": updates,
-            "buffer_filled": int(carry[1].size)}
+    run = {"carry": jax.block_until_ready(learn(carry, keys[0])), "keys": iter(keys[1:])}
+
+    def stretch():
+        run["carry"] = jax.block_until_ready(learn(run["carry"], next(run["keys"])))
+
+    timing = timed(stretch, lambda: int(run["carry"][0].step), repeats)
+    carry = run["carry"]
+    # The arithmetic of one update, XLA's count (the same networks and batch as the other two).
+    sample = replay.sample(jax.random.PRNGKey(1), carry[1], batch)
+    cost = jax.jit(sac.update).lower(jax.random.PRNGKey(2), carry[0], sample).compile() \
+        .cost_analysis()
+    cost = cost[0] if isinstance(cost, (list, tuple)) else cost
+    return {**timing, "buffer_filled": int(carry[1].size),
+            "update_gflop": float(cost["flops"]) / 1e9 if cost and "flops" in cost else None}
 
 
 def point_mass_gymnasium_env():
@@ -267,15 +290,9 @@ def measure_sbx(size: str, steps: int, repeats: int, buffer_steps: int) -> dict:
                                "n_critics": 2},
                 seed=0, verbose=0, device="cpu")
     model.learn(total_timesteps=LEARNING_STARTS + steps)  # fill, compile, warm up
-    best, updates = math.inf, 0
-    for _ in range(repeats):
-        before = model._n_updates
-        start = time.perf_counter()
-        model.learn(total_timesteps=steps, reset_num_timesteps=False)
-        best = min(best, time.perf_counter() - start)
-        updates = model._n_updates - before
-    return {"seconds": best, "updates_in_timed_stretch": updates,
-            "buffer_filled": int(model.replay_buffer.size())}
+    timing = timed(lambda: model.learn(total_timesteps=steps, reset_num_timesteps=False),
+                   lambda: model._n_updates, repeats)
+    return {**timing, "buffer_filled": int(model.replay_buffer.size())}
 
 
 def point_mass_gymnax_env():
@@ -351,16 +368,13 @@ def measure_rejax(size: str, steps: int, repeats: int, buffer_steps: int) -> dic
     # Compile; run until the buffer passed fill_buffer, then one stretch with updates throughout.
     while int(ts.global_step) <= LEARNING_STARTS:
         ts = jax.block_until_ready(train(ts))
-    ts = jax.block_until_ready(train(ts))
-    best, updates = math.inf, 0
-    for _ in range(repeats):
-        before = int(ts.critic_ts.step)
-        start = time.perf_counter()
-        ts = jax.block_until_ready(train(ts))
-        best = min(best, time.perf_counter() - start)
-        updates = int(ts.critic_ts.step) - before
-    return {"seconds": best, "updates_in_timed_stretch": updates,
-            "buffer_filled": int(ts.replay_buffer.num_entries)}
+    run = {"ts": jax.block_until_ready(train(ts))}
+
+    def stretch():
+        run["ts"] = jax.block_until_ready(train(run["ts"]))
+
+    timing = timed(stretch, lambda: int(run["ts"].critic_ts.step), repeats)
+    return {**timing, "buffer_filled": int(run["ts"].replay_buffer.num_entries)}
 
 
 MEASURES = {"zone": measure_zone, "sbx": measure_sbx, "rejax": measure_rejax}
@@ -385,7 +399,25 @@ def machine_info() -> dict:
         except metadata.PackageNotFoundError:
             versions[package] = None
     return {"cpu": cpu, "cores": os.cpu_count(), "python": platform.python_version(),
-            "jax_platform": jax.devices()[0].platform, "versions": versions}
+            "jax_platform": jax.devices()[0].platform, "versions": versions,
+            "matmul_gflops": matmul_rate()}
+
+
+def matmul_rate(n: int = 2048, repeats: int = 5) -> float:
+    """fp32 GFLOP/s of an n^3 matrix product under jit, the best of ``repeats``: the rate the
+    updates' products can at best run at on this machine."""
+    import jax
+
+    a = jax.random.normal(jax.random.PRNGKey(0), (n, n))
+    b = jax.random.normal(jax.random.PRNGKey(1), (n, n))
+    product = jax.jit(lambda a, b: a @ b)
+    jax.block_until_ready(product(a, b))
+    best = math.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        jax.block_until_ready(product(a, b))
+        best = min(best, time.perf_counter() - start)
+    return 2 * n**3 / best / 1e9
 
 
 # -- the launcher -------------------------------------------------------------------------------
@@ -411,22 +443,30 @@ def print_table(info: dict, results: list[dict]) -> None:
     print(f"task: zone PointMassDomain, goal {GOAL}, horizon {HORIZON}, 1 env, 1 update/step "
           f"after {LEARNING_STARTS} steps, gamma {GAMMA}, tau {TAU}, lr {LR:g}, alpha0 "
           f"{INIT_ALPHA}")
-    header = (f"{'library':8s} {'size':10s} {'net':>10s} {'batch':>5s} {'steps':>6s} "
-              f"{'seconds':>8s} {'steps/s':>9s} {'zone/this':>9s}")
+    header = (f"{'library':8s} {'size':10s} {'net':>8s} {'batch':>5s} {'steps':>6s} "
+              f"{'seconds':>8s} {'steps/s':>9s} {'zone/this':>9s} {'CPU ms/step':>11s}")
     print(header)
     print("-" * len(header))
     for result in results:
         hidden, batch, _ = SIZES[result["size"]]
         net = "x".join([str(len(hidden)), str(hidden[0])])
         if "error" in result:
-            print(f"{result['library']:8s} {result['size']:10s} {net:>10s} {batch:5d} "
+            print(f"{result['library']:8s} {result['size']:10s} {net:>8s} {batch:5d} "
                   f"failed: {result['error'].splitlines()[-1] if result['error'] else ''}")
             continue
         ratio = result.get("zone_ratio")
         ratio_text = "-" if ratio is None else f"{ratio:.2f}x"
-        print(f"{result['library']:8s} {result['size']:10s} {net:>10s} {batch:5d} "
+        cpu_ms = 1e3 * result["cpu_seconds"] / result["steps"]
+        print(f"{result['library']:8s} {result['size']:10s} {net:>8s} {batch:5d} "
               f"{result['steps']:6d} {result['seconds']:8.2f} {result['steps_per_s']:9.1f} "
-              f"{ratio_text:>9s}")
+              f"{ratio_text:>9s} {cpu_ms:11.2f}")
+    peak = info.get("matmul_gflops")
+    for result in results:
+        if result.get("library") == "zone" and result.get("update_gflop") and peak:
+            print(f"{result['size']}: one update is {result['update_gflop']:.3g} GFLOP (XLA's "
+                  f"count); at the matmul peak measured here ({peak:.0f} GFLOP/s) no library "
+                  f"doing that arithmetic passes {peak / result['update_gflop']:.1f} steps/s; "
+                  f"zone runs at {result['steps_per_s'] * result['update_gflop']:.0f} GFLOP/s")
     for result in results:
         if result.get("library") != "zone" and result.get("zone_ratio") is not None:
             met = "met" if result["zone_ratio"] >= TARGET_RATIO else "NOT met"

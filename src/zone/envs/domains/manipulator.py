@@ -2,10 +2,11 @@
 manipulator starting with the ball in its grasp, asked to bring the ball to a goal (x, z), as
 pure worlds on ``zone.envs.mujoco_host``.
 
-The reference is yuqingd/cusp (74b629e): ``envs/registry.py:53-64`` builds
-``dmc2gym.make("manipulator", "bring_ball")`` (dmc2gym's default ``frame_skip`` 1, dm_control's
-default ``fully_observable=True``) wrapped in ``envs/SelfPlay.py``'s ``SelfPlayEnvManipulator``
-(``:464-594``) as task ``reach`` or ``toss``. The model is the installed dm_control's
+The reference is yuqingd/cusp (74b629e): ``envs/registry.py:53-66`` builds
+``dmc2gym.make("manipulator", "bring_ball")`` (dmc2gym's default ``frame_skip`` 1; dm_control's
+default ``fully_observable=True``, ``suite/manipulator.py:70-82``) wrapped in
+``envs/SelfPlay.py``'s ``SelfPlayEnvManipulator`` (``:464-594``) as task ``reach`` or ``toss``.
+The model is the installed dm_control's
 ``suite/manipulator.xml`` through its ``make_model(use_peg=False, insert=False)``
 (``suite/manipulator.py:46-67``, loaded from the package, not copied): the arm, the ball and
 the ball's target. The rules, with the reference's lines:
@@ -17,14 +18,15 @@ the ball's target. The rules, with the reference's lines:
   (``:501-507``) then moves the ``target_ball`` body to the goal, sets its quaternion's qw, qy to
   0, writes qpos (the ball's joints ``ball_x, ball_z, ball_y``, ``manipulator.py:180``) and zero
   qvel, and runs a forward pass; dm_control's reset had zeroed the solver's warm start and the
-  control. Here: the same start, computed once on the host.
+  control (``mj_resetData``, ``mujoco/engine.py:306-318``). Here: the same start, computed once
+  on the host.
 - The target is a model field (``body_pos``), one per environment in the reference. Its geom is
   of class ``ghost`` (``manipulator.xml:52-54, 163-166``: contype = conaffinity = 0) and its body
   has no joint, so it touches nothing and moves nothing: the physics does not depend on where it
   is. The host's model keeps it where the XML has it and the observation's ``target_pos`` is
   computed from the goal: a child of the world without joints has its xpos = body_pos. Its
   quaternion (1, 0, 0, 0 after MuJoCo normalises the zeroed one) is read from the host's model,
-  zeroed as the reference zeroes it (``TARGET``).
+  zeroed as the reference zeroes it (``build_model``).
 - One action: clipped to [-1, 1] (``SelfPlay.py:548``), then dmc2gym's affine map from [-1, 1]
   onto the motors' ctrlrange (``wrappers.py`` ``DMCWrapper._convert_action``, in float64, back to
   float32), every ctrlrange being [-1, 1] (``manipulator.xml:203-209``): the identity except for
@@ -47,7 +49,8 @@ the ball's target. The rules, with the reference's lines:
   step, at the state before its integration (9 ms into the step) and the step's control. The host
   reads what a forward pass at the new state computes, so the step runs as two host calls: 9
   physics steps, whose final forward pass is at that state and gives the touch, then 1. The
-  trajectory is the same, bit for bit (a forward pass changes no state).
+  trajectory is the same, bit for bit (a forward pass changes no state); the split costs three
+  extra forward passes a step (about a quarter of the throughput).
 - The achieved point is the ball's (x, z), ``body_2d_pose`` without orientation
   (``SelfPlay.py:522``). Reward: minus the L2 distance to the goal (``:561-562``, in float32 as
   the reference's ``torch.FloatTensor``); success: distance < 0.1, strictly (``:564``); the
@@ -69,7 +72,7 @@ the ball's target. The rules, with the reference's lines:
   (``:37-38``; ``:118-129, 142-147``).
 - Horizon: ``range(max_episode_steps - 1)`` steps per training episode with ``num_steps_bob =
   1000`` (``agents/sac_trainer.py:392``, ``config/train.yaml:29-30``): 999 (a field of
-  ``ManipulatorTask``); dm_control's own limit, 10 s (``manipulator.py:33``) = 1000 steps, bounds it.
+  ``ManipulatorTask``), bounded by dm_control's own limit, 10 s (``manipulator.py:33``): 1000.
 
 The reference ran MuJoCo 2.0 with cusp's vendored dm_control, whose ``manipulator.py`` and
 ``manipulator.xml`` differ from the installed ones only in rendering (the background plane's
@@ -102,8 +105,8 @@ ARM_JOINTS = ("arm_root", "arm_shoulder", "arm_elbow", "arm_wrist", "finger", "f
               "thumb", "thumbtip")
 TOUCH_SENSORS = ("palm_touch", "finger_touch", "thumb_touch", "fingertip_touch",
                  "thumbtip_touch")
-BALL, BALL_JOINTS, HAND, TARGET, GRASP = "ball", ("ball_x", "ball_z", "ball_y"), "hand", \
-    "target_ball", "grasp"
+BALL, HAND, TARGET, GRASP = "ball", "hand", "target_ball", "grasp"
+BALL_JOINTS = ("ball_x", "ball_z", "ball_y")
 # dmc2gym's action space over the motors' ctrlrange [-1, 1] (SelfPlay.py:548 clips to it).
 ACTION_LIMIT = 1.0
 GOAL_SIZE = 2
@@ -112,6 +115,8 @@ XMAT_XX, XMAT_ZX = 0, 6
 X, Z = 0, 2
 QW, QY = 0, 2
 XPOS_SIZE, XQUAT_SIZE = 3, 4
+# body_2d_pose: x, z, qw, qy.
+POSE_SIZE = 4
 # SelfPlay.py:564: success below this distance, strictly.
 SUCCESS_DISTANCE = 0.1
 # SelfPlay.py:511-513: toss replaces a goal by the ball's start with this probability.
@@ -257,7 +262,8 @@ def replaced_goal(key: jax.Array, goal: jax.Array, probability: float,
 
 
 def ood_bands(task: ManipulatorTask) -> tuple[np.ndarray, np.ndarray]:
-    """random_OOD's left, right and top bands: (low (3, 2), high (3, 2)) (``SelfPlay.py:101-106``)."""
+    """random_OOD's left, right and top bands (``SelfPlay.py:101-106``): (low (3, 2), high
+    (3, 2))."""
     (bx0, bz0), (bx1, bz1) = task.goal_low, task.goal_high
     (fx0, _), (fx1, fz1) = task.full_low, task.full_high
     low = np.array([[fx0, bz0], [bx1, bz0], [bx0, bz1]], np.float32)
@@ -322,8 +328,11 @@ class ManipulatorDomain:
         self._xquat = self._xpos + 2 * XPOS_SIZE
         self._touch = slice(self._xquat + 3 * XQUAT_SIZE, self._xquat + 3 * XQUAT_SIZE
                             + len(TOUCH_SENSORS))
-        self._ball_xz = slice(2 * len(ARM_JOINTS) + len(ARM_JOINTS) + len(TOUCH_SENSORS) + 4,
-                              2 * len(ARM_JOINTS) + len(ARM_JOINTS) + len(TOUCH_SENSORS) + 6)
+        # The ball's xpos in the readout and its (x, z) in the observation (after arm_pos,
+        # arm_vel, touch and hand_pos).
+        self._ball_xpos = self._xpos + XPOS_SIZE + np.array([X, Z])
+        ball_obs = 3 * len(ARM_JOINTS) + len(TOUCH_SENSORS) + POSE_SIZE
+        self._ball_xz = slice(ball_obs, ball_obs + GOAL_SIZE)
         self.observation_space = Box((OBSERVATION_SIZE,))
         self.action_space = Box((model.nu,), -ACTION_LIMIT, ACTION_LIMIT)
         self.start_qpos = start_qpos(model)
@@ -414,10 +423,7 @@ class ManipulatorDomain:
         bits, readout = self.native.advance(bits, ctrl)
         readout = readout.at[self._touch].set(touch)
         time = state.time + 1
-        nq = self.model.nq
-        ball = readout[self._xpos + XPOS_SIZE:self._xpos + 2 * XPOS_SIZE][jnp.array([X, Z])]
-        del nq
-        solved, reward = self.outcome(ball, state.goal)
+        solved, reward = self.outcome(readout[self._ball_xpos], state.goal)
         truncated = ~solved & (time >= self.task.horizon)
         state = state.replace(physics=bits, time=time)
         return (self.observation(readout, state.goal), state, reward, solved | truncated,
