@@ -36,10 +36,10 @@ Settings, the same for the three: one update per environment step once ``LEARNIN
 moved after every update (zone's ``target_update_every`` set to 1 here, sbx's default every step,
 rejax's ``target_update_freq`` 1 with ``polyak`` = 1 - tau); Adam at lr 1e-4 (zone's reference)
 for actor, critics and temperature, betas (0.9, 0.999), eps 1e-8; temperature learned from 0.1
-(sbx ``ent_coef="auto_0.1"``; rejax starts log alpha at 0, so a two-line subclass,
-``RejaxSAC``, sets its initial log alpha to log 0.1 and nothing else), target entropy -2; two
-critics; actor and each critic ReLU MLPs of the size's hidden layers, the critics on
-concat(obs, action); a replay buffer that holds every step of the run (``buffer_steps``: the same
+(sbx ``ent_coef="auto_0.1"``; rejax starts log alpha at 0, so a small subclass, ``RejaxSAC``,
+sets its initial log alpha to log 0.1 and changes nothing else), target entropy -2; two critics;
+actor and each critic ReLU MLPs of the size's hidden layers, the critics on concat(obs, action);
+a replay buffer that holds every step of the run (``buffer_steps``: the same
 capacity for all three; see rejax's sampling below). Sizes: ``reference`` = 2 x 1024, batch 1024
 (zone's reference, CuSP's SAC); ``cpu`` = 2 x 256, batch 256.
 
@@ -80,7 +80,17 @@ best of ``--repeats`` stretches):
   more with updates throughout (compilation and warm-up), then ``repeats`` timed calls, so no
   compilation is inside the timing and no two run lengths need subtracting.
 
-Each measurement also counts the updates done in its timed stretch (one per step, checked).
+Each measurement also counts the updates done in its timed stretch (one per step, checked), and
+the process CPU time of that stretch (a steadier figure than wall time on a shared machine). The
+zone measurement adds XLA's FLOP count of one update, and the launcher a 2048^3 matmul rate: their
+ratio bounds the steps/s of any library doing the same arithmetic on this machine.
+
+Reading the figures: the three updates are the same arithmetic (XLA counts 34.7 GFLOP per update
+at ``reference``, 0.56 at ``cpu``, for zone and rejax alike), each compiled once with both critics
+in one vmapped pass, so on a CPU, where the update is compute-bound, what separates the libraries
+is the rest of a step: zone's and rejax's steps never leave the compiled program, sbx's go round
+its Python loop (policy call, environment, numpy buffer, PyTorch sample, update call), about 1.5
+to 2 ms a step here. The ``tiny`` size (2 x 16, batch 16; ``--sizes tiny``) shows that cost alone.
 """
 
 from __future__ import annotations

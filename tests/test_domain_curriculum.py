@@ -4,6 +4,7 @@ transitions, GRAD's product, both difficulty measures, the teacher's box and buf
 variant end to end at a tiny size, determinism and resume."""
 
 import dataclasses
+import functools
 import json
 
 import jax
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from zone.domain_curriculum import (ANTAGONIST, PROTAGONIST, DomainCurriculum,
-                                    DomainLoopSettings, Episodes)
+                                    DomainLoopSettings, Episodes, play)
 from zone.envs.domains.point_mass import PointMassDomain
 from zone.learners import replay
 from zone.learners.sac import SAC, SACConfig
@@ -26,8 +27,21 @@ TINY_SAC = SACConfig(hidden=(16, 16), batch_size=8, replay_capacity=500, num_see
 TINY_TEACHER = GoalTeacherConfig(sac=SACConfig(hidden=(16, 16), batch_size=4),
                                  buffer_capacity=50, updates_per_round=3)
 
+@functools.lru_cache(maxsize=None)
+def jitted(cur, name: str):
+    """``jax.jit`` of a curriculum's method, once per curriculum (the tests share them)."""
+    return jax.jit(getattr(cur, name))
+
+
 
 def curriculum(**settings) -> DomainCurriculum:
+    return _curriculum(tuple(sorted(settings.items())))
+
+
+@functools.lru_cache(maxsize=None)
+def _curriculum(settings: tuple) -> DomainCurriculum:
+    """Built once per settings, so that the tests share its compiled functions."""
+    settings = dict(settings)
     world = PointMassDomain(horizon=HORIZON)
     teacher = GoalTeacher(TINY_TEACHER, 4, world.goal_low, world.goal_high)
     sac = SAC(6, 2, TINY_SAC)
@@ -36,8 +50,8 @@ def curriculum(**settings) -> DomainCurriculum:
 
 
 def rounds(cur, n, seed=0):
-    state = jax.jit(cur.init)(jax.random.PRNGKey(seed))
-    update = jax.jit(cur.update)
+    state = jitted(cur, "init")(jax.random.PRNGKey(seed))
+    update = jitted(cur, "update")
     out = []
     for _ in range(n):
         state, metrics, snapshot = update(state)
@@ -57,11 +71,11 @@ def test_without_reject_every_step_enters_its_students_buffer_as_it_happens():
 
 def test_the_episodes_returns_and_success_follow_from_their_transitions():
     cur = curriculum()
-    state = jax.jit(cur.init)(jax.random.PRNGKey(3))
+    state = jitted(cur, "init")(jax.random.PRNGKey(3))
     goals = jnp.asarray([[0.01, 0.0], [0.2, -0.2], [0.0, 0.03]])
-    _, _, steps, episodes, _ = jax.jit(cur._play)(jax.random.PRNGKey(4), state.students,
-                                                   state.buffers, state.student_steps, goals,
-                                                   jnp.array([False, False]))
+    _, _, steps, episodes, _ = jax.jit(play, static_argnums=(0, 1))(
+        cur.env, cur.sac, jax.random.PRNGKey(4), state.students, state.buffers,
+        state.student_steps, goals, jnp.array([False, False]))
     episodes = jax.device_get(episodes)
     gamma = TINY_SAC.gamma
     for student in (PROTAGONIST, ANTAGONIST):
@@ -124,8 +138,8 @@ def test_with_nothing_kept_train_when_all_rejected_writes_the_round():
 
 def test_reject_holds_the_protagonists_steps_and_writes_the_kept_ones():
     cur = curriculum(reject=True)
-    state = jax.jit(cur.init)(jax.random.PRNGKey(0))
-    update = jax.jit(cur.update)
+    state = jitted(cur, "init")(jax.random.PRNGKey(0))
+    update = jitted(cur, "update")
     written = 0
     for _ in range(4):
         before = int(state.buffers.size[PROTAGONIST])
@@ -165,7 +179,7 @@ def test_grad_pays_the_teacher_regret_times_the_gradient_norm(mode):
 
 def test_the_gradient_norms_ignore_steps_after_an_episode_ended():
     cur = curriculum()
-    state = jax.jit(cur.init)(jax.random.PRNGKey(0))
+    state = jitted(cur, "init")(jax.random.PRNGKey(0))
     student = jax.tree_util.tree_map(lambda x: x[PROTAGONIST], state.students)
     episodes = held_episodes([5, 12, 1])
     episodes = dataclasses.replace(episodes, transitions=dataclasses.replace(

@@ -99,6 +99,11 @@ class DomainCurriculumState:
     def protagonist(self) -> SACState:
         return jax.tree_util.tree_map(lambda x: x[PROTAGONIST], self.students)
 
+    @property
+    def steps_played(self) -> jax.Array:
+        """The protagonist's steps so far (what ``env_steps`` counts), per seed when batched."""
+        return self.student_steps[..., PROTAGONIST]
+
 
 @struct.dataclass
 class Episodes:
@@ -123,6 +128,91 @@ class DomainSnapshot:
     accept: jax.Array
     protagonist_success: jax.Array
     antagonist_success: jax.Array
+
+
+def play(world, sac: SAC, key, students: SACState, buffers: replay.ReplayBuffer, steps, goals,
+         holds, active=None):
+    """S students' K episodes on ``goals`` (K, d), side by side (every argument but the goals
+    with the students' leading axis S: 2 here, 1 for Goal GAN's single student). Each batch
+    step: a student whose episodes are not all over, past its seed steps, takes an update;
+    then the environments step and the transitions of live episodes go to its buffer unless
+    it ``holds`` them. ``active`` (S, K) bool: the episodes to play (the others are over
+    before they start; default all). Returns (students, buffers, steps, ``Episodes`` and the
+    updates' mean metrics, each with the leading axis S).
+
+    The loop is one ``while_loop`` over the pair rather than a ``vmap`` of one student's:
+    a batched loop would select between the old and the new buffer (millions of rows) at
+    every step."""
+    k, horizon, gamma = goals.shape[0], world.max_steps, sac.config.gamma
+    batch_size, seed_steps = sac.config.batch_size, sac.config.num_seed_steps
+    pair = steps.shape[0]
+    obs_dim, action_dim = world.observation_space.shape[0], world.action_space.shape[0]
+    reset_key, loop_key = jax.random.split(key)
+    obs, env_state = jax.vmap(jax.vmap(world.reset_to_level), in_axes=(0, None))(
+        split_grid(reset_key, pair, k), goals)
+    act = jax.vmap(sac.act)
+    learn = jax.vmap(sac.update)
+    sample = jax.vmap(replay.sample, in_axes=(0, 0, None))
+    env_step = jax.vmap(jax.vmap(world.step))
+    add = jax.vmap(replay.add)
+    empty = replay.Transition(
+        obs=jnp.zeros((horizon, pair, k, obs_dim)),
+        action=jnp.zeros((horizon, pair, k, action_dim)),
+        reward=jnp.zeros((horizon, pair, k)),
+        next_obs=jnp.zeros((horizon, pair, k, obs_dim)),
+        not_done=jnp.zeros((horizon, pair, k)))
+    metric_shapes = jax.eval_shape(
+        lambda: learn(jnp.stack([loop_key] * pair), students,
+                      sample(jnp.stack([loop_key] * pair), buffers, batch_size)))[1]
+    metric_sums = jax.tree_util.tree_map(lambda m: jnp.zeros(m.shape, m.dtype), metric_shapes)
+
+    def running(carry):
+        t, alive = carry[0], carry[6]
+        return (t < horizon) & alive.any()
+
+    def step(carry):
+        (t, students, buffers, steps, obs, env_state, alive, success, returns, discounted,
+         length, stored, metric_sums, updates) = carry
+        act_key, sample_key, update_key, env_key = jax.random.split(
+            jax.random.fold_in(loop_key, t), 4)
+        act_key, sample_key, update_key = (jax.random.split(x, pair)
+                                           for x in (act_key, sample_key, update_key))
+        action = act(act_key, students, obs)
+        learns = alive.any(axis=1) & (steps > seed_steps) & (buffers.size > 0)
+        learned, metrics = learn(update_key, students, sample(sample_key, buffers, batch_size))
+        students = tree.where(learns, learned, students)
+        metric_sums = jax.tree_util.tree_map(
+            lambda total, m: total + jnp.where(learns, m, 0.0), metric_sums, metrics)
+        next_obs, env_state, reward, done, info = env_step(
+            split_grid(env_key, pair, k), env_state, action)
+        transition = replay.Transition(obs=obs, action=action, reward=reward,
+                                       next_obs=next_obs,
+                                       not_done=1.0 - info["solved"].astype(jnp.float32))
+        buffers = add(buffers, transition, alive & ~holds[:, None])
+        stored = jax.tree_util.tree_map(lambda all_, x: all_.at[t].set(x), stored, transition)
+        live = alive.astype(jnp.float32)
+        return (t + 1, students, buffers, steps + alive.sum(axis=1, dtype=jnp.int32),
+                next_obs, env_state, alive & ~done, success | (alive & info["solved"]),
+                returns + live * reward, discounted + live * gamma ** t * reward,
+                length + alive, stored, metric_sums, updates + learns)
+
+    zeros = jnp.zeros((pair, k))
+    alive = jnp.ones((pair, k), jnp.bool_) if active is None else active
+    start = (jnp.zeros((), jnp.int32), students, buffers, steps, obs, env_state,
+             alive, jnp.zeros((pair, k), jnp.bool_), zeros, zeros,
+             jnp.zeros((pair, k), jnp.int32), empty, metric_sums,
+             jnp.zeros(pair, jnp.int32))
+    (_, students, buffers, steps, _, _, _, success, returns, discounted, length, stored,
+     metric_sums, updates) = jax.lax.while_loop(running, step, start)
+    alive = jnp.arange(horizon)[None, :, None] < length[:, None, :]
+    learner = {name: jnp.where(updates > 0, total / jnp.maximum(updates, 1), jnp.nan)
+               for name, total in metric_sums.items()}
+    learner["updates"] = updates.astype(jnp.float32)
+    per_student = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), stored)
+    return (students, buffers, steps,
+            Episodes(transitions=per_student, alive=alive, success=success, returns=returns,
+                     discounted=discounted, length=length), learner)
+
 
 
 def split_grid(key: jax.Array, rows: int, columns: int) -> jax.Array:
@@ -157,11 +247,6 @@ class DomainCurriculum:
         """The protagonist's most steps in a round (K x horizon); rounds that end early take
         fewer, and the logs count the steps taken."""
         return self.num_goals * self.num_steps
-
-    @property
-    def counts_steps(self) -> bool:
-        """The rounds report the steps they took (``env_steps`` in their metrics)."""
-        return True
 
     # -- set-up -------------------------------------------------------------------------------
 
@@ -198,8 +283,8 @@ class DomainCurriculum:
         # The students play them, learning as they go; the protagonist's steps are held back
         # for REJECT's verdict.
         holds = jnp.array([s.reject, False])
-        students, buffers, steps, episodes, learner = self._play(
-            play_key, state.students, state.buffers, state.student_steps, goals, holds)
+        students, buffers, steps, episodes, learner = play(
+            self.env, self.sac, play_key, state.students, state.buffers, state.student_steps, goals, holds)
         mine = jax.tree_util.tree_map(lambda x: x[PROTAGONIST], episodes)
         theirs = jax.tree_util.tree_map(lambda x: x[ANTAGONIST], episodes)
 
@@ -245,85 +330,6 @@ class DomainCurriculum:
                                               antagonist_success=theirs.success)
 
     # -- the pieces ---------------------------------------------------------------------------
-
-    def _play(self, key, students: SACState, buffers: replay.ReplayBuffer, steps, goals, holds):
-        """Both students' K episodes on ``goals`` (K, d), side by side (every argument but the
-        goals with the students' leading axis 2). Each batch step: a student whose episodes are
-        not all over, past its seed steps, takes an update; then the environments step and the
-        transitions of live episodes go to its buffer unless it ``holds`` them. Returns
-        (students, buffers, steps, ``Episodes`` and the updates' mean metrics, each with the
-        leading axis 2).
-
-        The loop is one ``while_loop`` over the pair rather than a ``vmap`` of one student's:
-        a batched loop would select between the old and the new buffer (millions of rows) at
-        every step."""
-        k, horizon, gamma = self.num_goals, self.num_steps, self.sac.config.gamma
-        batch_size, seed_steps = self.sac.config.batch_size, self.sac.config.num_seed_steps
-        pair = NUM_STUDENTS
-        reset_key, loop_key = jax.random.split(key)
-        obs, env_state = jax.vmap(jax.vmap(self.env.reset_to_level), in_axes=(0, None))(
-            split_grid(reset_key, pair, k), goals)
-        act = jax.vmap(self.sac.act)
-        learn = jax.vmap(self.sac.update)
-        sample = jax.vmap(replay.sample, in_axes=(0, 0, None))
-        env_step = jax.vmap(jax.vmap(self.env.step))
-        add = jax.vmap(replay.add)
-        empty = replay.Transition(
-            obs=jnp.zeros((horizon, pair, k, self.obs_dim)),
-            action=jnp.zeros((horizon, pair, k, self.action_dim)),
-            reward=jnp.zeros((horizon, pair, k)),
-            next_obs=jnp.zeros((horizon, pair, k, self.obs_dim)),
-            not_done=jnp.zeros((horizon, pair, k)))
-        metric_shapes = jax.eval_shape(
-            lambda: learn(jnp.stack([loop_key] * pair), students,
-                          sample(jnp.stack([loop_key] * pair), buffers, batch_size)))[1]
-        metric_sums = jax.tree_util.tree_map(lambda m: jnp.zeros(m.shape, m.dtype), metric_shapes)
-
-        def running(carry):
-            t, alive = carry[0], carry[6]
-            return (t < horizon) & alive.any()
-
-        def step(carry):
-            (t, students, buffers, steps, obs, env_state, alive, success, returns, discounted,
-             length, stored, metric_sums, updates) = carry
-            act_key, sample_key, update_key, env_key = jax.random.split(
-                jax.random.fold_in(loop_key, t), 4)
-            act_key, sample_key, update_key = (jax.random.split(x, pair)
-                                               for x in (act_key, sample_key, update_key))
-            action = act(act_key, students, obs)
-            learns = alive.any(axis=1) & (steps > seed_steps) & (buffers.size > 0)
-            learned, metrics = learn(update_key, students, sample(sample_key, buffers, batch_size))
-            students = tree.where(learns, learned, students)
-            metric_sums = jax.tree_util.tree_map(
-                lambda total, m: total + jnp.where(learns, m, 0.0), metric_sums, metrics)
-            next_obs, env_state, reward, done, info = env_step(
-                split_grid(env_key, pair, k), env_state, action)
-            transition = replay.Transition(obs=obs, action=action, reward=reward,
-                                           next_obs=next_obs,
-                                           not_done=1.0 - info["solved"].astype(jnp.float32))
-            buffers = add(buffers, transition, alive & ~holds[:, None])
-            stored = jax.tree_util.tree_map(lambda all_, x: all_.at[t].set(x), stored, transition)
-            live = alive.astype(jnp.float32)
-            return (t + 1, students, buffers, steps + alive.sum(axis=1, dtype=jnp.int32),
-                    next_obs, env_state, alive & ~done, success | (alive & info["solved"]),
-                    returns + live * reward, discounted + live * gamma ** t * reward,
-                    length + alive, stored, metric_sums, updates + learns)
-
-        zeros = jnp.zeros((pair, k))
-        start = (jnp.zeros((), jnp.int32), students, buffers, steps, obs, env_state,
-                 jnp.ones((pair, k), jnp.bool_), jnp.zeros((pair, k), jnp.bool_), zeros, zeros,
-                 jnp.zeros((pair, k), jnp.int32), empty, metric_sums,
-                 jnp.zeros(pair, jnp.int32))
-        (_, students, buffers, steps, _, _, _, success, returns, discounted, length, stored,
-         metric_sums, updates) = jax.lax.while_loop(running, step, start)
-        alive = jnp.arange(horizon)[None, :, None] < length[:, None, :]
-        learner = {name: jnp.where(updates > 0, total / jnp.maximum(updates, 1), jnp.nan)
-                   for name, total in metric_sums.items()}
-        learner["updates"] = updates.astype(jnp.float32)
-        per_student = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), stored)
-        return (students, buffers, steps,
-                Episodes(transitions=per_student, alive=alive, success=success, returns=returns,
-                         discounted=discounted, length=length), learner)
 
     @staticmethod
     def _measure(episodes: Episodes, measure: str) -> jax.Array:

@@ -266,6 +266,9 @@ def build_report(dirs: list[Path], out: Path) -> Path:
     """Writes OUT/index.html and OUT/figures/; returns the page's path."""
     out = Path(out)
     groups = group_runs(find_runs(dirs))
+    from zone.report.domain_page import domain_page, is_domain_report  # it imports this module
+    if is_domain_report(groups):
+        return _write_page(out, domain_page(groups, out))
     goal_runs = [is_goal_run(g) for g in groups]
     if any(goal_runs):
         if not all(goal_runs):

@@ -24,6 +24,7 @@ from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
 from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
+from zone.teachers.domain_gan import DomainGANConfig
 from zone.teachers.dr import DRConfig
 from zone.teachers.goal_sac import GoalTeacherConfig
 from zone.teachers.goalgan import GoalGANConfig
@@ -95,6 +96,12 @@ class DomainsConfig:
     """evaluation episodes per test case (the reference's num_eval_episodes)"""
     eval_greedy: bool = True
     """evaluate with the deterministic action tanh(mean) (the reference's)"""
+    gan_evaluations: int = 3
+    """Goal GAN: episodes per evaluation round of a goal (the paper's 3; the reference's code 1)"""
+    gan_retrain_every: int = 500
+    """Goal GAN: rounds between training rounds (the student on the list, the GAN retrained)"""
+    gan_pretrain_states: int = 100_000
+    """Goal GAN: the first policy's states the GAN is pretrained on"""
 
 
 @dataclass(frozen=True)
@@ -172,6 +179,8 @@ class TrainConfig:
     """the SAC students of the goal domains"""
     goal_teacher: GoalTeacherConfig = field(default_factory=GoalTeacherConfig)
     """PAIRED's goal-emitting SAC teacher on the goal domains"""
+    domain_gan: DomainGANConfig = field(default_factory=DomainGANConfig)
+    """Goal GAN's GAN and goal list on the goal domains (CuSP's)"""
     rounds: Optional[int] = None
     """updates (teacher rounds) to train; None: as many as total_steps needs at an update's
     full length (a goal domain's rounds end early when goals are reached, so its presets set
@@ -220,7 +229,7 @@ class TrainConfig:
         if self.is_goal_world:
             return "success"
         if self.is_domain_world:
-            return self.domains.difficulty
+            return "success" if self.algo == "goalgan" else self.domains.difficulty
         if self.reject.criterion != "auto":
             return self.reject.criterion
         return "regret" if self.has_antagonist else "success"

@@ -132,11 +132,21 @@ def domain_world(config: TrainConfig):
 
 
 def build_domain_curriculum(config: TrainConfig):
-    """PAIRED (or GRAD-only) with SAC students on a goal domain (``zone.domain_curriculum``)."""
+    """PAIRED (or GRAD-only) with SAC students on a goal domain (``zone.domain_curriculum``), or
+    Goal GAN with a SAC student (``zone.domain_goalgan``)."""
     from zone.domain_curriculum import DomainCurriculum, DomainLoopSettings
     from zone.learners.sac import SAC
 
     world = domain_world(config)
+    sac = SAC(world.observation_space.shape[0], world.action_space.shape[0], config.sac)
+    if config.algo == "goalgan":
+        from zone.domain_goalgan import DomainGANLoopSettings, DomainGoalGAN
+        domains = config.domains
+        settings = DomainGANLoopSettings(
+            evaluations=domains.gan_evaluations, retrain_every=domains.gan_retrain_every,
+            pretrain_states=domains.gan_pretrain_states, reject=config.uses_reject,
+            train_when_all_rejected=config.reject.train_when_all_rejected)
+        return DomainGoalGAN(world, teacher_entry(config.algo).build(config), sac, settings)
     teacher_info = teacher_entry(config.algo)
     grad_mode = None
     if config.uses_grad:
@@ -147,7 +157,6 @@ def build_domain_curriculum(config: TrainConfig):
         grad_mode=grad_mode, grad_weight=config.grad.weight, grad_norms=config.logs_grad_norms,
         filter_teacher=config.reject.filter_teacher,
         train_when_all_rejected=config.reject.train_when_all_rejected)
-    sac = SAC(world.observation_space.shape[0], world.action_space.shape[0], config.sac)
     return DomainCurriculum(world, teacher_info.build(config), sac, settings)
 
 
@@ -377,8 +386,8 @@ class Trainer:
     def _steps_so_far(self):
         """The protagonists' steps so far where the curriculum counts them (a goal domain's
         rounds), per seed; None elsewhere."""
-        steps = getattr(self.state, "student_steps", None)
-        return None if steps is None else np.asarray(steps)[..., 0]
+        steps = getattr(self.state, "steps_played", None)
+        return None if steps is None else np.asarray(steps)
 
     def _compile(self, length: int):
         """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it)."""

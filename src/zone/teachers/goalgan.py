@@ -170,21 +170,31 @@ def init(key: jax.Array, config: GoalGANConfig, goal_low: jax.Array,
     )
 
 
-def lsgan_discriminator_loss(config: GoalGANConfig, real_scores: jax.Array, labels: jax.Array,
-                             real_weights: jax.Array, fake_scores: jax.Array) -> jax.Array:
+def lsgan_discriminator_loss(config, real_scores: jax.Array, labels: jax.Array,
+                             real_weights: jax.Array, fake_scores: jax.Array,
+                             fake_weights: jax.Array | None = None) -> jax.Array:
     """Mean squared distance to LSGAN's targets over the real goals that count (real_weights
-    (B,) bool) and all generated ones: real goals aim at a + (b - a) y (labels (B,) in [0, 1]),
-    generated ones at a."""
+    (B,) bool) and the generated ones that count (fake_weights (F,) bool, default all): real
+    goals aim at a + (b - a) y (labels (B,) in [0, 1]), generated ones at a. ``config`` holds
+    a, b as ``fake_target``, ``real_target``."""
     targets = config.fake_target + (config.real_target - config.fake_target) * labels
+    if fake_weights is None:
+        fake_weights = jnp.ones(fake_scores.shape, bool)
     # where, not a product: an unused slot's score may be NaN.
     real_errors = jnp.where(real_weights, (targets - real_scores) ** 2, 0.0)
-    fake_errors = (config.fake_target - fake_scores) ** 2
-    return (real_errors.sum() + fake_errors.sum()) / (real_weights.sum() + fake_scores.shape[0])
+    fake_errors = jnp.where(fake_weights, (config.fake_target - fake_scores) ** 2, 0.0)
+    return ((real_errors.sum() + fake_errors.sum())
+            / jnp.maximum(real_weights.sum() + fake_weights.sum(), 1))
 
 
-def lsgan_generator_loss(config: GoalGANConfig, fake_scores: jax.Array) -> jax.Array:
-    """mean((D(G(z)) - c)^2) over the generated goals' scores (B,)."""
-    return jnp.mean((fake_scores - config.generator_target) ** 2)
+def lsgan_generator_loss(config, fake_scores: jax.Array,
+                         weights: jax.Array | None = None) -> jax.Array:
+    """mean((D(G(z)) - c)^2) over the generated goals' scores (B,) that count (weights (B,)
+    bool, default all); c is ``config.generator_target``."""
+    errors = (fake_scores - config.generator_target) ** 2
+    if weights is None:
+        return jnp.mean(errors)
+    return jnp.where(weights, errors, 0.0).sum() / jnp.maximum(weights.sum(), 1)
 
 
 def feed_indices(iteration: jax.Array, num_rows: jax.Array,

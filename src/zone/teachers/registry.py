@@ -61,6 +61,11 @@ def _goal_sac(config):
 
 
 def _goalgan(config) -> Teacher:
+    if config.is_domain_world:
+        from zone.envs.domains import worlds as domains
+        from zone.teachers.domain_gan import DomainGAN
+        world = domains.make(config.world, config.domains.horizon)
+        return DomainGAN(config.domain_gan, world.goal_low, world.goal_high)
     from zone.envs.goals import worlds  # the goal worlds load only for the runs that use them
     task = worlds.task(config.world)
     return GoalGAN(config.gan, task.goal_low, task.goal_high)
@@ -79,7 +84,7 @@ TEACHERS: dict[str, TeacherEntry] = {
                             zones=("none", "reject"), base="goalgan",
                             why_not="Goal GAN's teacher learns from labels, not a reward, so GRAD "
                                     "has nothing to reward",
-                            worlds=("point-umaze", "point-spiral", "ant", "ant-maze")),
+                            worlds=("point-umaze", "point-spiral", "ant", "ant-maze") + DOMAINS),
 }
 ALGOS = tuple(TEACHERS)
 

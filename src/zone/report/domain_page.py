@@ -1,0 +1,246 @@
+"""The report's page for goal-domain runs (PAIRED and its variants with SAC students on the
+continuous goal domains), one section per domain: out-of-domain success over environment steps
+with intervals over seeds (the paper's Figures 3 e-h and 4 d-g), out-of-domain return beside
+success (Figure 8), in-domain success, the rejection rate and the gradient norm (Figures 6 and
+7), the final out-of-domain success and return with IQM and probability of improvement, and the
+teacher's goals over the domain at three points of training.
+"""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+
+import numpy as np
+
+from zone.envs.domains.worlds import NAMES as DOMAINS
+from zone.report import stats
+from zone.report.build import (SMOOTHING, Group, Run, _figure_files, _img, _interval, base_of,
+                               group_colours, runs_table, series, three_points)
+
+OOD_SUCCESS, OOD_RETURN = "eval/ood/success", "eval/ood/return"
+IN_SUCCESS = "eval/in/success"
+REJECTION, GRAD_NORM = "zone/rejection_rate", "zone/grad_norm"
+BAND_SAMPLES = 500        # bootstrap resamples per point of a curve's band (as the maze page's)
+PANEL_SIZE = (5.0, 3.4)   # inches per panel of a figure
+SUCCESS_LIMITS = (-0.02, 1.02)
+
+
+def is_domain_run(run: Run) -> bool:
+    return run.config.get("world") in DOMAINS
+
+
+def is_domain_report(groups: list[Group]) -> bool:
+    """Whether the runs are goal-domain runs: all of them (True) or none (False). A mix stops
+    with an error naming the worlds on each side, as a mix of maze and goal worlds does: each
+    kind has its own page."""
+    worlds = {run.config.get("world", "maze"): is_domain_run(run)
+              for group in groups for run in group.runs}
+    domains = sorted(w for w, domain in worlds.items() if domain)
+    others = sorted(w for w, domain in worlds.items() if not domain)
+    if domains and others:
+        raise ValueError(f"the runs mix goal domains ({', '.join(domains)}) with other worlds "
+                         f"({', '.join(others)}): report them separately")
+    return bool(domains)
+
+
+def by_domain(groups: list[Group]) -> dict[str, list[Group]]:
+    """The groups of each domain, in order of appearance. A group whose runs span domains (one
+    variant's folder name in two domains) becomes one group per domain, so seeds of different
+    domains never share a band."""
+    domains: dict[str, dict[str, Group]] = {}
+    for group in groups:
+        for run in group.runs:
+            named = domains.setdefault(run.config["world"], {})
+            named.setdefault(group.name, Group(group.name)).runs.append(run)
+    return {domain: list(named.values()) for domain, named in domains.items()}
+
+
+# -- numbers ------------------------------------------------------------------------------------
+
+
+def domain_band(group: Group, key: str, smooth: int = 1):
+    """(steps, mean, low, high) over the group's seeds, point by point at the rounds every seed
+    logged ``key``. Every seed logs at the same rounds, but a round's environment steps differ
+    between seeds (an episode ends once its goal is reached), so a point's step is the seeds'
+    mean there. ``smooth`` > 1: a running mean over that many points first. None without
+    points."""
+    curves = [series(run, key) for run in group.runs]
+    curves = [(s, v) for s, v in curves if len(s)]
+    if not curves:
+        return None
+    length = min(len(s) for s, _ in curves)
+    steps = np.stack([s[:length] for s, _ in curves]).mean(axis=0)
+    values = np.stack([v[:length] for _, v in curves])
+    if smooth > 1 and length >= smooth:
+        kernel = np.ones(smooth) / smooth
+        values = np.stack([np.convolve(v, kernel, mode="valid") for v in values])
+        steps = steps[smooth - 1:]
+    bands = np.array([stats.bootstrap_ci(values[:, i], samples=BAND_SAMPLES, seed=i)
+                      for i in range(values.shape[1])])
+    return steps, bands[:, 0], bands[:, 1], bands[:, 2]
+
+
+def final_values(group: Group, key: str) -> np.ndarray:
+    """Each seed's last logged ``key`` (seeds that never logged it are left out)."""
+    finals = [series(run, key)[1] for run in group.runs]
+    return np.array([values[-1] for values in finals if len(values)])
+
+
+def final_summary(group: Group, base: Group | None) -> dict:
+    """The final-score table's numbers for ``group``, each (value, low, high) or None: the mean
+    and IQM of the seeds' last OOD success and return, and the probability that its final OOD
+    success beats ``base``'s."""
+    success, returns = final_values(group, OOD_SUCCESS), final_values(group, OOD_RETURN)
+    base_success = final_values(base, OOD_SUCCESS) if base is not None else np.zeros(0)
+
+    def mean_and_iqm(scores):
+        if not len(scores):
+            return None, None
+        return stats.bootstrap_ci(scores), stats.stratified_bootstrap_ci(scores[:, None])
+
+    summary = {}
+    summary["success"], summary["success_iqm"] = mean_and_iqm(success)
+    summary["return"], summary["return_iqm"] = mean_and_iqm(returns)
+    summary["improvement"] = (stats.probability_of_improvement_ci(success[:, None],
+                                                                  base_success[:, None])
+                              if len(success) and len(base_success) else None)
+    return summary
+
+
+# -- figures ------------------------------------------------------------------------------------
+
+
+def _domain_band_plot(ax, groups: list[Group], key: str, colours: dict[str, str], smooth=1):
+    for group in groups:
+        band = domain_band(group, key, smooth)
+        if band is None:
+            continue
+        steps, mean, low, high = band
+        colour = colours[group.name]
+        ax.plot(steps, mean, color=colour, label=f"{group.name} (n={len(group.runs)})")
+        ax.fill_between(steps, low, high, color=colour, alpha=0.2)
+    ax.set_xlabel("environment steps (protagonist, mean over seeds)")
+    ax.grid(alpha=0.3)
+
+
+def _panels(groups: list[Group], panels, out: Path, name: str, title: str, smooth=1) -> Path:
+    """A figure of side-by-side panels, one per (metric, panel title, y label), each a band
+    over seeds per group; a panel no run logged says so instead of staying blank."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    colours = group_colours(groups)
+    width, height = PANEL_SIZE
+    fig, axes = plt.subplots(1, len(panels), figsize=(width * len(panels), height),
+                             squeeze=False, layout="constrained")
+    for ax, (key, panel_title, ylabel) in zip(axes[0], panels):
+        _domain_band_plot(ax, groups, key, colours, smooth)
+        ax.set_title(panel_title, fontsize=9)
+        ax.set_ylabel(ylabel)
+        if key.endswith("/success"):
+            ax.set_ylim(*SUCCESS_LIMITS)
+        if ax.lines:
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, f"no run logged {key} yet", ha="center", transform=ax.transAxes)
+    fig.suptitle(title, fontsize=10)
+    return _figure_files(fig, out, name)
+
+
+def domain_figures(domain: str, groups: list[Group], out: Path) -> dict[str, Path]:
+    """The section's four figures (PNG and SVG under ``out/figures``, named after the domain)."""
+    band = "mean and 95% bootstrap interval over seeds"
+    return {
+        "ood_success": _panels(groups, [(OOD_SUCCESS, "out-of-domain test goals", "success")],
+                               out, f"{domain}_ood_success", f"{domain}: OOD success ({band})"),
+        "return_success": _panels(
+            groups, [(OOD_RETURN, "OOD return", "return"), (OOD_SUCCESS, "OOD success", "success")],
+            out, f"{domain}_return_success", f"{domain}: OOD return and success ({band})"),
+        "in_success": _panels(groups, [(IN_SUCCESS, "in-domain test goals", "success")],
+                              out, f"{domain}_in_success", f"{domain}: in-domain success ({band})"),
+        "zone": _panels(
+            groups, [(REJECTION, "share of goals outside the zone (REJECT on or not)", "share"),
+                     (GRAD_NORM, "protagonist's gradient norm (mean over goals)", "norm")],
+            out, f"{domain}_zone", f"{domain}: ZONE diagnostics (running mean over {SMOOTHING} "
+                                   f"rounds, {band})", SMOOTHING),
+    }
+
+
+# -- the page -----------------------------------------------------------------------------------
+
+
+def _cell(numbers) -> str:
+    return f"<td>{_interval(*numbers)}</td>" if numbers is not None else "<td>-</td>"
+
+
+def final_table(groups: list[Group]) -> str:
+    """The final OOD success (mean, IQM, probability of improvement over the base algorithm) and
+    the final OOD return (mean, IQM) per group, intervals over seeds."""
+    names = [g.name for g in groups]
+    table = ["<table><tr><th>variant</th><th>OOD success</th><th>IQM</th>"
+             "<th>P(improvement over base)</th><th>OOD return</th><th>IQM</th><th>seeds</th></tr>"]
+    for group in groups:
+        base_name = base_of(group, names)
+        base = groups[names.index(base_name)] if base_name is not None else None
+        summary = final_summary(group, base)
+        row = f"<tr><td>{html.escape(group.name)}</td>"
+        if summary["success"] is None:
+            row += "<td colspan=5>not evaluated yet</td>"
+        else:
+            improvement = summary["improvement"]
+            row += (_cell(summary["success"]) + _cell(summary["success_iqm"])
+                    + (f"<td>{_interval(*improvement)} over {html.escape(base_name)}</td>"
+                       if improvement is not None else "<td>-</td>")
+                    + _cell(summary["return"]) + _cell(summary["return_iqm"]))
+        table.append(row + f"<td>{len(group.runs)}</td></tr>")
+    return "".join(table) + "</table>"
+
+
+def _goal_pictures(groups: list[Group]) -> list[str]:
+    """Each group's first seed's goal pictures at three points of training."""
+    parts = []
+    for group in groups:
+        chosen = three_points(group, "goals_*.png")
+        if chosen:
+            parts.append(f"<h4>{html.escape(group.name)} (seed {group.runs[0].seed})</h4>" + "".join(
+                f"<figure class='levels'>{_img(p, p.stem)}<figcaption>up to round "
+                f"{int(p.stem.split('_')[1])}</figcaption></figure>" for p in chosen))
+    return parts or ["<p>No goal pictures yet.</p>"]
+
+
+def domain_section(domain: str, groups: list[Group], out: Path) -> list[str]:
+    """One domain's part of the page."""
+    figures = domain_figures(domain, groups, out)
+    return [f"<h2 id='{html.escape(domain)}'>{html.escape(domain)}</h2>",
+            "<h3>Out-of-domain success over training (Figures 3 and 4)</h3>"
+            + _img(figures["ood_success"], f"{domain} OOD success", "60%"),
+            "<h3>Out-of-domain return and success (Figure 8)</h3>"
+            + _img(figures["return_success"], f"{domain} OOD return and success"),
+            "<h3>In-domain success over training</h3>"
+            + _img(figures["in_success"], f"{domain} in-domain success", "60%"),
+            "<h3>Rejection rate and gradient norm (Figures 6 and 7)</h3>"
+            + _img(figures["zone"], f"{domain} ZONE diagnostics"),
+            "<h3>Final out-of-domain scores</h3>" + final_table(groups),
+            "<h3>The teacher's goals over the domain (green box: the teacher's; grey: the test "
+            "region)</h3>", *_goal_pictures(groups)]
+
+
+def domain_page(groups: list[Group], out: Path) -> list[str]:
+    """The page's parts (HTML strings) for goal-domain groups: one section per domain, then
+    every run."""
+    out = Path(out)
+    sections = by_domain(groups)
+    parts = [f"<h1>zone report: goal domains</h1><p>{len(sections)} domains "
+             f"({', '.join(html.escape(d) for d in sections)}), "
+             f"{sum(len(g.runs) for g in groups)} runs. One update is one round of the teacher. "
+             f"OOD (in-domain) success and return are the means over the episodes of the "
+             f"domain's out-of-domain (in-domain) test cases. Intervals are 95% percentile "
+             f"bootstrap intervals over seeds; IQM and probability of improvement are computed "
+             f"as the rliable library does (<code>zone.report.stats</code>).</p>"]
+    for domain, domain_groups in sections.items():
+        parts.extend(domain_section(domain, domain_groups, out))
+    parts.append(runs_table([g for domain_groups in sections.values() for g in domain_groups]))
+    return parts
