@@ -27,6 +27,7 @@ TINY_SAC = SACConfig(hidden=(16, 16), batch_size=8, replay_capacity=500, num_see
 TINY_TEACHER = GoalTeacherConfig(sac=SACConfig(hidden=(16, 16), batch_size=4),
                                  buffer_capacity=50, updates_per_round=3)
 
+
 @functools.lru_cache(maxsize=None)
 def jitted(cur, name: str):
     """``jax.jit`` of a curriculum's method, once per curriculum (the tests share them)."""

@@ -21,6 +21,7 @@ from zone.teachers.domain_gan import DomainGAN, DomainGANConfig
 LOW, HIGH = (-1.0, 0.5), (10.0, 1.3)
 SMALL = DomainGANConfig(gan_iterations=30, first_goals=10, new_goals=4, old_goals=3, fifo_size=12)
 
+
 @functools.lru_cache(maxsize=None)
 def jitted(cur, name: str):
     """``jax.jit`` of a curriculum's method, once per curriculum (the tests share them)."""

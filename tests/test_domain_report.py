@@ -52,20 +52,24 @@ def runs(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def report(runs, tmp_path_factory):
+    """The report of the tiny runs."""
     out = tmp_path_factory.mktemp("domain_report")
     build_report([runs], out)
     return out
 
 
 def read_rows(run_dir):
+    """A run's ``metrics.jsonl`` rows."""
     return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
 
 
 def write_rows(run_dir, rows):
+    """Replaces a run's ``metrics.jsonl`` rows."""
     (run_dir / "metrics.jsonl").write_text("".join(json.dumps(row) + "\n" for row in rows))
 
 
 def last_logged(run_dir, key):
+    """The last value of ``key`` a run logged."""
     return [row[key] for row in read_rows(run_dir) if key in row][-1]
 
 
@@ -128,6 +132,7 @@ def test_the_final_table_is_the_iqm_of_each_seeds_last_evaluation(runs, tmp_path
             write_rows(variant / f"seed_{seed}", rows)
 
     def seed_dirs(variant):
+        """A variant's seed folders."""
         return sorted(variant.glob("seed_*"))
 
     success = {v: [last_logged(d, OOD_SUCCESS) for d in seed_dirs(v)] for v in finals}
@@ -220,6 +225,7 @@ def test_a_band_pairs_the_seeds_round_by_round_at_their_mean_steps(tmp_path):
     # A round's steps differ between seeds (episodes end at the goal): a point is one round of
     # every seed, placed at the seeds' mean steps; the shorter seed bounds the curve.
     def run(seed, steps, success):
+        """A run that logged ``success`` at ``steps``."""
         rows = [{"env_steps": s, OOD_SUCCESS: v} for s, v in zip(steps, success)]
         return Run(tmp_path, {"seed": seed, "world": "point-mass"}, {}, rows)
 
@@ -232,6 +238,7 @@ def test_a_band_pairs_the_seeds_round_by_round_at_their_mean_steps(tmp_path):
 
 
 def chromium():
+    """Chromium's executable, or None."""
     return shutil.which("chromium") or shutil.which("chromium-browser")
 
 

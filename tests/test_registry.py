@@ -2,10 +2,13 @@
 new teacher is one table entry away from the config, the run factory and the report."""
 
 import dataclasses
+import itertools
 
 import pytest
 
 from zone.curriculum import Curriculum
+from zone.domain_curriculum import DomainCurriculum
+from zone.domain_goalgan import DomainGoalGAN
 from zone.goal_curriculum import GoalCurriculum
 from zone.report.build import Group, Run, base_of
 from zone.run.config import TrainConfig, replace_nested
@@ -19,15 +22,21 @@ SMALL = {"maze": {"height": 5, "width": 5}, "paired": {"num_walls": 3}, "dr": {"
 @pytest.mark.parametrize("algo", registry.ALGOS)
 def test_every_entry_builds_each_of_its_variants(algo):
     info = registry.entry(algo)
-    for zone in info.zones:
+    # One world of each kind the entry runs on: the maze, a goal world, a goal domain.
+    worlds = [info.worlds[0]] + (["point-mass"] if "point-mass" in info.worlds else [])
+    for world, zone in itertools.product(worlds, info.zones):
         config = replace_nested(TrainConfig(), {**SMALL, "algo": algo, "zone": zone,
-                                                "world": info.worlds[0],
+                                                "world": world,
                                                 "dr": {"num_walls": 3, "new_level_per_episode": False}})
         curriculum = build_curriculum(config)
-        if info.worlds == ("maze",):
+        if world == "maze":
             assert isinstance(curriculum, Curriculum)
             assert curriculum.num_students == (2 if info.antagonist else 1)
             assert curriculum.zone.reject == ("reject" in zone)
+        elif world in registry.DOMAINS:
+            expected = DomainCurriculum if info.antagonist else DomainGoalGAN
+            assert isinstance(curriculum, expected)
+            assert curriculum.settings.reject == ("reject" in zone)
         else:
             assert isinstance(curriculum, GoalCurriculum) and not info.antagonist
             assert curriculum.settings.reject == ("reject" in zone)

@@ -27,6 +27,7 @@ SUCCESS_LIMITS = (-0.02, 1.02)
 
 
 def is_domain_run(run: Run) -> bool:
+    """Whether ``run`` trained on one of the goal domains."""
     return run.config.get("world") in DOMAINS
 
 
@@ -112,6 +113,8 @@ def final_summary(group: Group, base: Group | None) -> dict:
 
 
 def _domain_band_plot(ax, groups: list[Group], key: str, colours: dict[str, str], smooth=1):
+    """Each group's ``domain_band`` of ``key`` on ``ax`` (the maze page's ``_band_plot`` with
+    the seeds' mean steps as x); groups that never logged ``key`` are left out."""
     for group in groups:
         band = domain_band(group, key, smooth)
         if band is None:
@@ -145,7 +148,8 @@ def _panels(groups: list[Group], panels, out: Path, name: str, title: str, smoot
         if ax.lines:
             ax.legend(fontsize=7)
         else:
-            ax.text(0.5, 0.5, f"no run logged {key} yet", ha="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, f"{key}: not logged by these runs (yet)", ha="center",
+                    transform=ax.transAxes)
     fig.suptitle(title, fontsize=10)
     return _figure_files(fig, out, name)
 
@@ -173,6 +177,7 @@ def domain_figures(domain: str, groups: list[Group], out: Path) -> dict[str, Pat
 
 
 def _cell(numbers) -> str:
+    """A table cell of (value, low, high), or a dash without numbers."""
     return f"<td>{_interval(*numbers)}</td>" if numbers is not None else "<td>-</td>"
 
 
@@ -205,9 +210,10 @@ def _goal_pictures(groups: list[Group]) -> list[str]:
     for group in groups:
         chosen = three_points(group, "goals_*.png")
         if chosen:
-            parts.append(f"<h4>{html.escape(group.name)} (seed {group.runs[0].seed})</h4>" + "".join(
-                f"<figure class='levels'>{_img(p, p.stem)}<figcaption>up to round "
-                f"{int(p.stem.split('_')[1])}</figcaption></figure>" for p in chosen))
+            parts.append(
+                f"<h4>{html.escape(group.name)} (seed {group.runs[0].seed})</h4>" + "".join(
+                    f"<figure class='levels'>{_img(p, p.stem)}<figcaption>up to round "
+                    f"{int(p.stem.split('_')[1])}</figcaption></figure>" for p in chosen))
     return parts or ["<p>No goal pictures yet.</p>"]
 
 
@@ -233,9 +239,9 @@ def domain_page(groups: list[Group], out: Path) -> list[str]:
     every run."""
     out = Path(out)
     sections = by_domain(groups)
-    parts = [f"<h1>zone report: goal domains</h1><p>{len(sections)} domains "
-             f"({', '.join(html.escape(d) for d in sections)}), "
-             f"{sum(len(g.runs) for g in groups)} runs. One update is one round of the teacher. "
+    parts = [f"<h1>zone report: goal domains</h1><p>Domains: "
+             f"{', '.join(html.escape(d) for d in sections)}. Runs: "
+             f"{sum(len(g.runs) for g in groups)}. One update is one round of the teacher. "
              f"OOD (in-domain) success and return are the means over the episodes of the "
              f"domain's out-of-domain (in-domain) test cases. Intervals are 95% percentile "
              f"bootstrap intervals over seeds; IQM and probability of improvement are computed "
