@@ -338,6 +338,24 @@ PRESET_ALGO_SETTINGS: dict[tuple[str, str], dict] = {
 # What a preset changes for one world beyond the reference's settings for it: the ants at a size
 # that runs on two cores in minutes (batches of 20,000 steps, 10 outer iterations), a smoke-scale
 # run rather than a learning result.
+# The goal domains on two cores: SAC 2 x 256 with batch 256 (the reference: 2 x 1024, 1024) and a
+# learning rate of 1e-3 everywhere (1e-4: after 50 rounds of 8 goals the point mass's policy had
+# not left its initial entropy), 2,000 seed steps, a replay buffer of 1M; the teacher 2 x 256 at
+# batch 256 (its learning rate the reference's); 8 goals per round and 200-step episodes (test
+# goals take 123-148 steps from rest); Goal GAN's list of 64 goals (24 new and 12 old per
+# retraining, every 40 rounds, 100 GAN iterations, pretrained on 10,000 states).
+DOMAIN_CPU = {"num_levels": 8, "domains": {"horizon": 200, "gan_retrain_every": 40,
+                                           "gan_pretrain_states": 10_000},
+              "sac": {"hidden": (256, 256), "batch_size": 256, "actor_lr": 1e-3,
+                      "critic_lr": 1e-3, "alpha_lr": 1e-3, "replay_capacity": 1_000_000,
+                      "num_seed_steps": 2000},
+              "goal_teacher": {"sac": {"hidden": (256, 256), "batch_size": 256}},
+              "domain_gan": {"gan_iterations": 100, "first_goals": 64, "new_goals": 24,
+                             "old_goals": 12, "fifo_size": 64},
+              "eval": {"every": 10}, "checkpoint_every": 10, "images_every": 20}
+# Rounds: the point mass long enough to learn its box; the MuJoCo domains smoke-scale.
+DOMAIN_CPU_ROUNDS = {"point-mass": 60, "walker": 20, "reach": 20, "toss": 20}
+
 PRESET_WORLD_SETTINGS: dict[tuple[str, str], dict] = {
     ("cpu", "ant"): {"goals": {"batch_steps": 20_000},
                      "total_steps": 10 * (5 * 20_000 + ANT_LABEL_STEPS),
@@ -345,6 +363,7 @@ PRESET_WORLD_SETTINGS: dict[tuple[str, str], dict] = {
     ("cpu", "ant-maze"): {"goals": {"batch_steps": 20_000},
                           "total_steps": 10 * (5 * 20_000 + ANT_LABEL_STEPS + 10_000),
                           "eval": {"every": 5}, "checkpoint_every": 1, "images_every": 5},
+    **{("cpu", name): {**DOMAIN_CPU, "rounds": rounds} for name, rounds in DOMAIN_CPU_ROUNDS.items()},
 }
 
 
