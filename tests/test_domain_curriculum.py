@@ -290,3 +290,15 @@ def test_a_run_is_deterministic_and_resumes_to_the_same_numbers(tmp_path):
     assert rows_of(tmp_path / "whole") == rows_of(tmp_path / "cut")
     Trainer(config, tmp_path / "again", progress=False).run()
     assert rows_of(tmp_path / "whole") == rows_of(tmp_path / "again")
+
+
+def test_seeds_in_one_program_match_the_seeds_trained_alone(tmp_path):
+    config = replace_nested(tiny("paired", "reject+grad"), {"rounds": 2})
+    Trainer(config, tmp_path / "both", progress=False, seeds=(0, 1)).run()
+    Trainer(replace_nested(config, {"seed": 1}), tmp_path / "one", progress=False).run()
+    together, alone = rows_of(tmp_path / "both" / "seed_1"), rows_of(tmp_path / "one")
+    assert [row["update"] for row in together] == [row["update"] for row in alone]
+    for mine, theirs in zip(together, alone):
+        assert mine.keys() == theirs.keys()
+        for name in mine:
+            assert mine[name] == pytest.approx(theirs[name], rel=1e-4, abs=1e-5), name

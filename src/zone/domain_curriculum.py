@@ -44,6 +44,7 @@ dense-reward form), ``add`` or ``grad_only``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Literal, Optional
 
@@ -135,51 +136,57 @@ def play(world, sac: SAC, key, students: SACState, buffers: replay.ReplayBuffer,
     """S students' K episodes on ``goals`` (K, d), side by side (every argument but the goals
     with the students' leading axis S: 2 here, 1 for Goal GAN's single student). Each batch
     step: a student whose episodes are not all over, past its seed steps, takes an update;
-    then the environments step and the transitions of live episodes go to its buffer unless
+    then the environments step and the transitions of live episodes join its buffer unless
     it ``holds`` them. ``active`` (S, K) bool: the episodes to play (the others are over
     before they start; default all). Returns (students, buffers, steps, ``Episodes`` and the
     updates' mean metrics, each with the leading axis S).
 
-    The loop is one ``while_loop`` over the pair rather than a ``vmap`` of one student's:
-    a batched loop would select between the old and the new buffer (millions of rows) at
-    every step."""
+    The replay buffer stays out of the loop's carry: the round's transitions are kept in an
+    episode store (T x K rows per student), an update samples the buffer as it would be with
+    them written (``sample_with_episode``: the same slots, the same draws), and they are
+    written once, after the loop. A loop that carried the buffer would, under a ``vmap`` over
+    seeds, select between the old and the new buffer (millions of rows) at every step."""
     k, horizon, gamma = goals.shape[0], world.max_steps, sac.config.gamma
     batch_size, seed_steps = sac.config.batch_size, sac.config.num_seed_steps
     pair = steps.shape[0]
+    rows = horizon * k
     obs_dim, action_dim = world.observation_space.shape[0], world.action_space.shape[0]
     reset_key, loop_key = jax.random.split(key)
     obs, env_state = jax.vmap(jax.vmap(world.reset_to_level), in_axes=(0, None))(
         split_grid(reset_key, pair, k), goals)
     act = jax.vmap(sac.act)
     learn = jax.vmap(sac.update)
-    sample = jax.vmap(replay.sample, in_axes=(0, 0, None))
+    sample = jax.vmap(functools.partial(sample_with_episode, batch_size=batch_size))
     env_step = jax.vmap(jax.vmap(world.step))
-    add = jax.vmap(replay.add)
     empty = replay.Transition(
-        obs=jnp.zeros((horizon, pair, k, obs_dim)),
-        action=jnp.zeros((horizon, pair, k, action_dim)),
-        reward=jnp.zeros((horizon, pair, k)),
-        next_obs=jnp.zeros((horizon, pair, k, obs_dim)),
-        not_done=jnp.zeros((horizon, pair, k)))
+        obs=jnp.zeros((pair, rows, obs_dim)), action=jnp.zeros((pair, rows, action_dim)),
+        reward=jnp.zeros((pair, rows)), next_obs=jnp.zeros((pair, rows, obs_dim)),
+        not_done=jnp.zeros((pair, rows)))
+    no_order = jnp.zeros((pair, rows), jnp.int32)
+    no_count = jnp.zeros(pair, jnp.int32)
     metric_shapes = jax.eval_shape(
         lambda: learn(jnp.stack([loop_key] * pair), students,
-                      sample(jnp.stack([loop_key] * pair), buffers, batch_size)))[1]
+                      sample(jnp.stack([loop_key] * pair), buffers, empty, no_order,
+                             no_count)))[1]
     metric_sums = jax.tree_util.tree_map(lambda m: jnp.zeros(m.shape, m.dtype), metric_shapes)
 
     def running(carry):
-        t, alive = carry[0], carry[6]
+        t, alive = carry[0], carry[5]
         return (t < horizon) & alive.any()
 
     def step(carry):
-        (t, students, buffers, steps, obs, env_state, alive, success, returns, discounted,
-         length, stored, metric_sums, updates) = carry
+        (t, students, steps, obs, env_state, alive, success, returns, discounted, length,
+         stored, order, count, metric_sums, updates) = carry
         act_key, sample_key, update_key, env_key = jax.random.split(
             jax.random.fold_in(loop_key, t), 4)
         act_key, sample_key, update_key = (jax.random.split(x, pair)
                                            for x in (act_key, sample_key, update_key))
         action = act(act_key, students, obs)
-        learns = alive.any(axis=1) & (steps > seed_steps) & (buffers.size > 0)
-        learned, metrics = learn(update_key, students, sample(sample_key, buffers, batch_size))
+        visible = jnp.where(holds, 0, count)
+        learns = (alive.any(axis=1) & (steps > seed_steps)
+                  & (buffers.size + visible > 0))
+        learned, metrics = learn(update_key, students,
+                                 sample(sample_key, buffers, stored, order, visible))
         students = tree.where(learns, learned, students)
         metric_sums = jax.tree_util.tree_map(
             lambda total, m: total + jnp.where(learns, m, 0.0), metric_sums, metrics)
@@ -188,31 +195,60 @@ def play(world, sac: SAC, key, students: SACState, buffers: replay.ReplayBuffer,
         transition = replay.Transition(obs=obs, action=action, reward=reward,
                                        next_obs=next_obs,
                                        not_done=1.0 - info["solved"].astype(jnp.float32))
-        buffers = add(buffers, transition, alive & ~holds[:, None])
-        stored = jax.tree_util.tree_map(lambda all_, x: all_.at[t].set(x), stored, transition)
+        # Step t's K transitions are rows t K .. t K + K - 1 of the store; the live ones join
+        # the students' episode lists in order (as a buffer write would place them).
+        stored = jax.tree_util.tree_map(
+            lambda all_, x: jax.lax.dynamic_update_slice_in_dim(all_, x, t * k, axis=1),
+            stored, transition)
+        slots = count[:, None] + jnp.cumsum(alive, axis=1) - 1
+        slots = jnp.where(alive, slots, rows)
+        order = jax.vmap(lambda o, s, v: o.at[s].set(v, mode="drop"))(
+            order, slots, jnp.broadcast_to(t * k + jnp.arange(k), (pair, k)))
         live = alive.astype(jnp.float32)
-        return (t + 1, students, buffers, steps + alive.sum(axis=1, dtype=jnp.int32),
-                next_obs, env_state, alive & ~done, success | (alive & info["solved"]),
+        return (t + 1, students, steps + alive.sum(axis=1, dtype=jnp.int32), next_obs,
+                env_state, alive & ~done, success | (alive & info["solved"]),
                 returns + live * reward, discounted + live * gamma ** t * reward,
-                length + alive, stored, metric_sums, updates + learns)
+                length + alive, stored, order, count + alive.sum(axis=1, dtype=jnp.int32),
+                metric_sums, updates + learns)
 
     zeros = jnp.zeros((pair, k))
     alive = jnp.ones((pair, k), jnp.bool_) if active is None else active
-    start = (jnp.zeros((), jnp.int32), students, buffers, steps, obs, env_state,
-             alive, jnp.zeros((pair, k), jnp.bool_), zeros, zeros,
-             jnp.zeros((pair, k), jnp.int32), empty, metric_sums,
-             jnp.zeros(pair, jnp.int32))
-    (_, students, buffers, steps, _, _, _, success, returns, discounted, length, stored,
+    start = (jnp.zeros((), jnp.int32), students, steps, obs, env_state, alive,
+             jnp.zeros((pair, k), jnp.bool_), zeros, zeros, jnp.zeros((pair, k), jnp.int32),
+             empty, no_order, no_count, metric_sums, jnp.zeros(pair, jnp.int32))
+    (_, students, steps, _, _, _, success, returns, discounted, length, stored, order, count,
      metric_sums, updates) = jax.lax.while_loop(running, step, start)
+    # The round's transitions join the buffers of the students that do not hold them.
+    in_order = jax.tree_util.tree_map(lambda x: jax.vmap(lambda a, o: a[o])(x, order), stored)
+    written = (jnp.arange(rows)[None, :] < count[:, None]) & ~holds[:, None]
+    buffers = jax.vmap(replay.add)(buffers, in_order, written)
     alive = jnp.arange(horizon)[None, :, None] < length[:, None, :]
     learner = {name: jnp.where(updates > 0, total / jnp.maximum(updates, 1), jnp.nan)
                for name, total in metric_sums.items()}
     learner["updates"] = updates.astype(jnp.float32)
-    per_student = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), stored)
+    per_step = jax.tree_util.tree_map(
+        lambda x: x.reshape((pair, horizon, k) + x.shape[2:]), stored)
     return (students, buffers, steps,
-            Episodes(transitions=per_student, alive=alive, success=success, returns=returns,
+            Episodes(transitions=per_step, alive=alive, success=success, returns=returns,
                      discounted=discounted, length=length), learner)
 
+
+def sample_with_episode(key: jax.Array, buffer: replay.ReplayBuffer,
+                        episode: replay.Transition, order: jax.Array, count: jax.Array,
+                        batch_size: int) -> replay.Transition:
+    """``replay.sample`` of ``buffer`` as it would be with the first ``count`` rows of
+    ``episode`` (R rows, taken in the index order ``order`` (R,)) written to it: the same key
+    draws the same slots, and a slot the write would have filled reads its episode row."""
+    filled = jnp.minimum(buffer.size + count, buffer.capacity)
+    slots = jax.random.randint(key, (batch_size,), 0, jnp.maximum(filled, 1))
+    offset = (slots - buffer.position) % buffer.capacity
+    from_episode = offset < count
+    rows = order[jnp.minimum(offset, order.shape[0] - 1)]
+    return jax.tree_util.tree_map(
+        lambda stored, new: jnp.where(
+            from_episode.reshape(from_episode.shape + (1,) * (stored.ndim - 1)),
+            new[rows], stored[slots]),
+        buffer.transitions(), episode)
 
 
 def split_grid(key: jax.Array, rows: int, columns: int) -> jax.Array:

@@ -86,6 +86,9 @@ class DomainsConfig:
     horizon: Optional[int] = None
     """the episodes' length, training and evaluation (None: the domain's, 1000 for the point
     mass, 999 for the MuJoCo domains)"""
+    backend: Literal["native", "mjx"] = "native"
+    """the MuJoCo domains' physics: native MuJoCo on the host (CPU) or MJX compiled with the
+    loop (GPU; the walker only)"""
     difficulty: Literal["success", "return"] = "success"
     """REJECT's measure (Appendix E): a goal is in the zone when the protagonist's success (or
     discounted return) is below the antagonist's"""

@@ -128,7 +128,7 @@ def build_goal_curriculum(config: TrainConfig):
 def domain_world(config: TrainConfig):
     """The goal domain of a domain config (``zone.envs.domains.worlds``)."""
     from zone.envs.domains import worlds
-    return worlds.make(config.world, config.domains.horizon)
+    return worlds.make(config.world, config.domains.horizon, config.domains.backend)
 
 
 def build_domain_curriculum(config: TrainConfig):

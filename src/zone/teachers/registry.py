@@ -55,7 +55,7 @@ def _goal_sac(config):
     """PAIRED's goal-emitting SAC teacher on a goal domain (``zone.teachers.goal_sac``)."""
     from zone.envs.domains import worlds  # the domains load only for the runs that use them
     from zone.teachers.goal_sac import GoalTeacher
-    world = worlds.make(config.world, config.domains.horizon)
+    world = worlds.make(config.world, config.domains.horizon, config.domains.backend)
     state_dim = world.observation_space.shape[0] - len(world.goal_low)
     return GoalTeacher(config.goal_teacher, state_dim, world.goal_low, world.goal_high)
 
@@ -64,7 +64,7 @@ def _goalgan(config) -> Teacher:
     if config.is_domain_world:
         from zone.envs.domains import worlds as domains
         from zone.teachers.domain_gan import DomainGAN
-        world = domains.make(config.world, config.domains.horizon)
+        world = domains.make(config.world, config.domains.horizon, config.domains.backend)
         return DomainGAN(config.domain_gan, world.goal_low, world.goal_high)
     from zone.envs.goals import worlds  # the goal worlds load only for the runs that use them
     task = worlds.task(config.world)

@@ -12,18 +12,25 @@ What differs is the arithmetic: MJX computes in JAX's default float (float32; fl
 ``jax.enable_x64``) where native MuJoCo computes in float64, and its collision and constraint
 code is its own. One control step from the same state agrees closely (``tests/test_walker_mjx.py``
 states the tolerances), and free-running trajectories of the two backends part slowly, as any two
-floating-point integrations of a contact-rich system do. The reference's pyramidal friction cone
-is kept: the ant's caveat (``zone.envs.goals.ant.AntTask.physics_options``: MJX orients the
-pyramids of floor contacts differently from MuJoCo) does not bite here, since the walker moves
-in the x-z plane, so MuJoCo's tangent along a capsule's axis projected on the floor is +-x, and
-the pyramid's edges (+-x, +-y) are those of MJX's fixed frame.
+floating-point integrations of a contact-rich system do, with one exception at the start: the
+standing pose puts both feet exactly on the floor, which float64 rounds to a gap (+4e-17 m, no
+contact) and float32 to a penetration (-5e-8 m, two contacts per foot from the first substep), so
+in float32 the first step from the start differs from native's (about 1 rad/s in the joint
+velocities, 1 cm in qpos); under ``jax.enable_x64`` MJX sees the gap too.
 
-The state carries only what a step reads and cannot recompute (MuJoCo's ``mjSTATE_INTEGRATION``
-less the time, which no walker dynamics read, as the native host's bits do): qpos, qvel, act
-(empty: the walker's motors have no activations) and the solver's warm start. A step rebuilds an
-``mjx.Data`` from them, runs ``substeps`` of ``mjx.step`` (each a full forward pass and an Euler
-step) and then only the kinematics at the new state, all the observation reads; the native host's
-full forward pass after a step, kept there for its next step, would be wasted here.
+The reference's pyramidal friction cone is kept: the ant's caveat
+(``zone.envs.goals.ant.AntTask.physics_options``: the backends orient the pyramids of floor
+contacts differently) does not bite here. The walker moves in the x-z plane, so the tangents of a
+floor contact, which either backend builds from a capsule's axis, lie along x and y (in one order
+or the other), and so do its pyramid's edges, in both.
+
+The state carries only what a step reads and cannot recompute: MuJoCo's ``mjSTATE_INTEGRATION``
+less the time, which no walker dynamics read (the native host's bits leave it out too), i.e.
+qpos, qvel, act (empty: the walker's motors have no activations) and the solver's warm start. A
+step rebuilds an ``mjx.Data`` from them, runs ``substeps`` of ``mjx.step`` (each a full forward
+pass and an Euler step) and then only the kinematics at the new state, all the observation reads;
+the native host's full forward pass after a step, kept there for its next step, would be wasted
+here.
 """
 
 from __future__ import annotations
@@ -83,10 +90,13 @@ class WalkerMJX:
                               for field, rows in readout(self.model))
         # The physics runs in JAX's default float (float32, or float64 under jax.enable_x64).
         self._dtype = self._data0.qpos.dtype
-        # Every episode starts from the same pose at rest with a cold solver (qpos = qvel = 0,
-        # the data's zeros): its readout is computed once, so resets cost no physics.
-        self._start = self._physics_state(self._data0)
-        self._start_readout = jax.jit(self._kinematic_readout)(self._data0)
+        # Every episode starts from the same pose at rest with a cold solver (qpos = qvel = 0, a
+        # zero warm start: WalkerDomain's start): its readout is computed once, so resets cost
+        # no physics.
+        start = self._data0.replace(qpos=jnp.zeros_like(self._data0.qpos),
+                                    qvel=jnp.zeros_like(self._data0.qvel))
+        self._start = self._physics_state(start)
+        self._start_readout = jax.jit(self._kinematic_readout)(start)
 
     def __eq__(self, other):
         return type(other) is type(self) and other.task == self.task

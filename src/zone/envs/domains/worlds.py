@@ -17,12 +17,24 @@ from dataclasses import dataclass
 NAMES = ("point-mass", "walker", "reach", "toss")
 
 
+BACKENDS = ("native", "mjx")
+# The domains with an MJX world besides the native one.
+MJX_DOMAINS = ("walker",)
+
+
 @functools.lru_cache(maxsize=None)
-def make(name: str, horizon: int | None = None):
-    """The domain called ``name`` with episodes of ``horizon`` steps (None: the domain's).
+def make(name: str, horizon: int | None = None, backend: str = "native"):
+    """The domain called ``name`` with episodes of ``horizon`` steps (None: the domain's), its
+    MuJoCo physics native (the CPU default) or, for the walker, in MJX (``backend="mjx"``, the
+    GPU path; the point mass is pure JAX either way).
 
     Built once per settings and shared (a MuJoCo domain costs a model compilation and a pool of
     threads; its functions are pure, the pool only caches)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown domain backend {backend!r}; known: {', '.join(BACKENDS)}")
+    if backend == "mjx" and name not in MJX_DOMAINS + ("point-mass",):
+        raise ValueError(f"--domains.backend mjx: {name} has no MJX world (only "
+                         f"{', '.join(MJX_DOMAINS)}); use native")
     if name == "point-mass":
         from zone.envs.domains.point_mass import PointMassDomain
         return PointMassDomain(horizon=horizon)
@@ -32,6 +44,9 @@ def make(name: str, horizon: int | None = None):
         from zone.envs.domains.walker import WalkerDomain, WalkerTask
         task = WalkerTask() if horizon is None else dataclasses.replace(WalkerTask(),
                                                                         horizon=horizon)
+        if backend == "mjx":
+            from zone.envs.domains.walker_mjx import WalkerMJX
+            return WalkerMJX(task)
         return WalkerDomain(task)
     if name in ("reach", "toss"):
         from zone.envs.domains import manipulator
