@@ -119,7 +119,8 @@ def test_steps_per_update_counts_every_kind_of_episode():
 def test_goalgan_with_grad_is_refused_in_one_line():
     with pytest.raises(ValueError, match="GRAD has nothing to reward"):
         replace_nested(preset("paper", "goalgan"), {"zone": "grad"})
-    with pytest.raises(ValueError, match="runs on --world point-umaze, point-spiral, ant or ant-maze"):
+    with pytest.raises(ValueError, match="runs on --world point-umaze, point-spiral, ant, "
+                                         "ant-maze, point-mass, walker, reach or toss, not maze"):
         replace_nested(TrainConfig(), {"algo": "goalgan"})
 
 
