@@ -59,6 +59,41 @@ class World(Protocol):
     def restart(self, key: jax.Array, state: Any): ...
 
 
+class TaskWorld:
+    """The accessors every world set by a frozen task dataclass shares (the ants, the MuJoCo
+    goal domains): equality and hashing by type and task (so a world can be a static argument
+    of ``jit``), the horizon, the teacher's goal box, and a zero example observation. The
+    class sets ``task`` (with ``horizon``, ``goal_low``, ``goal_high``) and
+    ``observation_space``."""
+
+    task: Any
+    observation_space: Box
+
+    def __eq__(self, other):
+        return type(other) is type(self) and other.task == self.task
+
+    def __hash__(self):
+        return hash((type(self), self.task))
+
+    @property
+    def max_steps(self) -> int:
+        """The episode limit: the task's horizon."""
+        return self.task.horizon
+
+    @property
+    def goal_low(self) -> tuple[float, ...]:
+        return self.task.goal_low
+
+    @property
+    def goal_high(self) -> tuple[float, ...]:
+        return self.task.goal_high
+
+    def example_observation(self) -> jax.Array:
+        """A zero observation of the observation space's shape, float32."""
+        import jax.numpy as jnp
+        return jnp.zeros(self.observation_space.shape, jnp.float32)
+
+
 def with_new_episodes(world: World, next_task: Optional[Callable[[jax.Array], Any]] = None
                       ) -> Callable:
     """One environment's step that starts a new episode where one ends: on the same task (episode

@@ -170,16 +170,20 @@ def group_colours(groups: list[Group]) -> dict[str, str]:
     return {g.name: f"C{i % 10}" for i, g in enumerate(groups)}
 
 
-def _band_plot(ax, groups, key, colours: dict[str, str], smooth=1):
+def _band_plot(ax, groups, key, colours: dict[str, str], smooth=1, band_of=None,
+               xlabel: str = "environment steps (protagonist)"):
+    """Each group's band over seeds of ``key`` (``band_of(group, key, smooth)``, default
+    ``seed_band``) on ``ax``; groups that never logged ``key`` are left out."""
+    band_of = band_of or seed_band
     for group in groups:
-        band = seed_band(group, key, smooth)
+        band = band_of(group, key, smooth)
         if band is None:
             continue
         steps, mean, low, high = band
         colour = colours[group.name]
         ax.plot(steps, mean, color=colour, label=f"{group.name} (n={len(group.runs)})")
         ax.fill_between(steps, low, high, color=colour, alpha=0.2)
-    ax.set_xlabel("environment steps (protagonist)")
+    ax.set_xlabel(xlabel)
     ax.grid(alpha=0.3)
 
 

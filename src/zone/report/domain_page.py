@@ -15,8 +15,9 @@ import numpy as np
 
 from zone.envs.domains.worlds import NAMES as DOMAINS
 from zone.report import stats
-from zone.report.build import (SMOOTHING, Group, Run, _figure_files, _img, _interval, base_of,
-                               group_colours, runs_table, series, three_points)
+from zone.report.build import (SMOOTHING, Group, Run, _band_plot, _figure_files, _img,
+                               _interval, base_of, group_colours, runs_table, series,
+                               three_points)
 
 OOD_SUCCESS, OOD_RETURN = "eval/ood/success", "eval/ood/return"
 IN_SUCCESS = "eval/in/success"
@@ -113,18 +114,9 @@ def final_summary(group: Group, base: Group | None) -> dict:
 
 
 def _domain_band_plot(ax, groups: list[Group], key: str, colours: dict[str, str], smooth=1):
-    """Each group's ``domain_band`` of ``key`` on ``ax`` (the maze page's ``_band_plot`` with
-    the seeds' mean steps as x); groups that never logged ``key`` are left out."""
-    for group in groups:
-        band = domain_band(group, key, smooth)
-        if band is None:
-            continue
-        steps, mean, low, high = band
-        colour = colours[group.name]
-        ax.plot(steps, mean, color=colour, label=f"{group.name} (n={len(group.runs)})")
-        ax.fill_between(steps, low, high, color=colour, alpha=0.2)
-    ax.set_xlabel("environment steps (protagonist, mean over seeds)")
-    ax.grid(alpha=0.3)
+    """The maze page's ``_band_plot`` with ``domain_band``: the seeds' mean steps as x."""
+    _band_plot(ax, groups, key, colours, smooth, band_of=domain_band,
+               xlabel="environment steps (protagonist, mean over seeds)")
 
 
 def _panels(groups: list[Group], panels, out: Path, name: str, title: str, smooth=1) -> Path:

@@ -94,7 +94,7 @@ import mujoco
 import numpy as np
 from flax import struct
 
-from zone.envs.base import Box
+from zone.envs.base import Box, TaskWorld
 from zone.envs.domains import cases
 from zone.envs.mujoco_host import NativePhysics
 
@@ -299,7 +299,7 @@ class ManipulatorState:
     time: jax.Array
 
 
-class ManipulatorDomain:
+class ManipulatorDomain(TaskWorld):
     """CuSP's reach or toss goal world (see the module's docstring): pure ``reset_to_level``,
     ``step`` and ``restart`` over one environment (vmap it); equal settings compare and hash
     equal.
@@ -338,28 +338,6 @@ class ManipulatorDomain:
         self.start_qpos = start_qpos(model)
         self._start_bits, self._start_readout = self.native.start(self.start_qpos,
                                                                   np.zeros(model.nv))
-
-    def __eq__(self, other):
-        return type(other) is type(self) and other.task == self.task
-
-    def __hash__(self):
-        return hash((type(self), self.task))
-
-    @property
-    def max_steps(self) -> int:
-        return self.task.horizon
-
-    @property
-    def goal_low(self) -> tuple[float, float]:
-        return self.task.goal_low
-
-    @property
-    def goal_high(self) -> tuple[float, float]:
-        return self.task.goal_high
-
-    def example_observation(self) -> jax.Array:
-        """A zero observation (46,) float32."""
-        return jnp.zeros(self.observation_space.shape, jnp.float32)
 
     def observation(self, readout: jax.Array, goal: jax.Array) -> jax.Array:
         """The reference's ``full_state_with_goal`` (46,) from the readout (45,) and the played

@@ -41,7 +41,7 @@ import mujoco
 import numpy as np
 from flax import struct
 
-from zone.envs.base import Box
+from zone.envs.base import Box, TaskWorld
 from zone.envs.domains import cases
 from zone.envs.mujoco_host import NativePhysics
 
@@ -113,7 +113,7 @@ class WalkerState:
     time: jax.Array
 
 
-class WalkerDomain:
+class WalkerDomain(TaskWorld):
     """CuSP's walker goal world (see the module's docstring): pure ``reset_to_level``, ``step``
     and ``restart`` over one environment (vmap it); equal settings compare and hash equal.
 
@@ -137,28 +137,6 @@ class WalkerDomain:
         self.action_space = Box((model.nu,), -ACTION_LIMIT, ACTION_LIMIT)
         self._start_bits, self._start_readout = self.native.start(np.zeros(model.nq),
                                                                   np.zeros(model.nv))
-
-    def __eq__(self, other):
-        return type(other) is type(self) and other.task == self.task
-
-    def __hash__(self):
-        return hash((type(self), self.task))
-
-    @property
-    def max_steps(self) -> int:
-        return self.task.horizon
-
-    @property
-    def goal_low(self) -> tuple[float, float]:
-        return self.task.goal_low
-
-    @property
-    def goal_high(self) -> tuple[float, float]:
-        return self.task.goal_high
-
-    def example_observation(self) -> jax.Array:
-        """A zero observation (28,) float32."""
-        return jnp.zeros(self.observation_space.shape, jnp.float32)
 
     def observation(self, readout: jax.Array, goal: jax.Array) -> jax.Array:
         """The reference's ``full_state_with_goal`` (28,) from the readout (77,) and the goal (x, z)

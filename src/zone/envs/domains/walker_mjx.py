@@ -40,6 +40,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from zone.envs.base import TaskWorld
 from zone.envs.domains import cases
 from zone.envs.domains.walker import (ACTION_LIMIT, ROOT_ZX, WalkerDomain, WalkerTask,
                                       readout, substeps)
@@ -58,7 +59,7 @@ class WalkerMJXState:
     time: jax.Array
 
 
-class WalkerMJX:
+class WalkerMJX(TaskWorld):
     """CuSP's walker goal world in MJX (see the module's docstring): pure ``reset_to_level``,
     ``step`` and ``restart`` over one environment (vmap it), jit/vmap/scan-able; equal settings
     compare and hash equal. The public surface is ``WalkerDomain``'s.
@@ -97,28 +98,6 @@ class WalkerMJX:
                                     qvel=jnp.zeros_like(self._data0.qvel))
         self._start = self._physics_state(start)
         self._start_readout = jax.jit(self._kinematic_readout)(start)
-
-    def __eq__(self, other):
-        return type(other) is type(self) and other.task == self.task
-
-    def __hash__(self):
-        return hash((type(self), self.task))
-
-    @property
-    def max_steps(self) -> int:
-        return self.rules.max_steps
-
-    @property
-    def goal_low(self) -> tuple[float, float]:
-        return self.rules.goal_low
-
-    @property
-    def goal_high(self) -> tuple[float, float]:
-        return self.rules.goal_high
-
-    def example_observation(self) -> jax.Array:
-        """A zero observation (28,) float32."""
-        return self.rules.example_observation()
 
     def observation(self, readout: jax.Array, goal: jax.Array) -> jax.Array:
         """The reference's ``full_state_with_goal`` (28,) from the readout (77,) and the goal (x, z)

@@ -45,7 +45,7 @@ import mujoco
 import numpy as np
 from flax import struct
 
-from zone.envs.base import Box
+from zone.envs.base import Box, TaskWorld
 from zone.envs.goals import maps
 
 ANT_XML = "ant.xml"
@@ -199,7 +199,7 @@ def episode_outcome(task: AntTask, qpos, qvel, com_xy, goal, time, goal_feasible
     return solved, terminated, ~terminated & (time >= task.horizon)
 
 
-class AntWorld:
+class AntWorld(TaskWorld):
     """What both ant backends share, from the task alone: the spaces, the goal box, the episode
     limit, the coverage grid, and the predicates Goal GAN's loop asks of a goal world.
 
@@ -219,36 +219,13 @@ class AntWorld:
         self._com_index = (self.model.nq + self.model.nv + SPATIAL_FORCE_SIZE * self.model.nbody
                            + ROTATION_SIZE)
 
-    def __eq__(self, other):
-        return type(other) is type(self) and other.task == self.task
-
-    def __hash__(self):
-        return hash((type(self), self.task))
-
-    @property
-    def max_steps(self) -> int:
-        """The episode limit: the task's horizon."""
-        return self.task.horizon
-
     @property
     def eps(self) -> float:
         return self.task.eps
 
-    @property
-    def goal_low(self) -> tuple[float, float]:
-        return self.task.goal_low
-
-    @property
-    def goal_high(self) -> tuple[float, float]:
-        return self.task.goal_high
-
     def coverage_goals(self) -> np.ndarray:
         """(G, 2) float32: the coverage evaluation's grid (``AntTask.coverage_goals``)."""
         return self.task.coverage_goals()
-
-    def example_observation(self) -> jax.Array:
-        """A zero observation (obs_dim,) float32, for network initialisation."""
-        return jnp.zeros(self.observation_space.shape, jnp.float32)
 
     def task_metrics(self, goals: jax.Array) -> dict:
         """Mean distance of goals (K, 2) from the start and the share in reachable space."""
