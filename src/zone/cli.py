@@ -145,7 +145,7 @@ def _train(argv: list[str]) -> int:
         trainer.save_gifs()
     which = f", seed {trainer.seeds[0]} of {len(trainer.seeds)}" if seeds else ""
     print_eval_table(results, title=f"held-out evaluation after {trainer.num_updates} updates "
-                                    f"({trainer.num_updates * trainer.curriculum.steps_per_update:,} steps{which})")
+                                    f"({trainer.steps_taken:,} steps{which})")
     print(f"run directory: {args.run_dir}")
     return 0
 

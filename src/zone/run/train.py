@@ -381,7 +381,17 @@ class Trainer:
                 bar.advance(length * steps_per_update * len(self.runs), sps)
         for run in self.runs:
             run.close()
+        self.start_update = update
         return last_eval[0]
+
+    @property
+    def steps_taken(self) -> int:
+        """The (first seed's) protagonist steps the run has taken so far: counted where the
+        rounds end early (the goal domains), the full updates' steps elsewhere."""
+        counted = self._steps_so_far()
+        if counted is None:
+            return self.start_update * self.curriculum.steps_per_update
+        return int(np.ravel(counted)[0])
 
     def _steps_so_far(self):
         """The protagonists' steps so far where the curriculum counts them (a goal domain's
