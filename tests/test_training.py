@@ -3,6 +3,8 @@ same metrics; bad checkpoints are refused with one line."""
 
 import json
 import os
+import random
+import shutil
 import signal
 import subprocess
 import sys
@@ -207,3 +209,53 @@ def test_eval_command_reads_the_checkpoint(reference_run):
     assert saved["update"] == 200 and saved["episodes"] == 6
     assert 0.0 <= saved["eval/SixteenRooms/solve_rate"] <= 1.0
     assert "SixteenRooms" in result.stdout
+
+
+def test_a_torn_metrics_log_is_cut_back_to_the_checkpoint_at_any_byte(tmp_path):
+    """Rows 1..10 written, the checkpoint at update 6; the file torn at random byte offsets (what
+    a crash mid-write leaves): a tear past row 6 is recovered to exactly rows 1..6, a tear inside
+    rows 1..6 is refused in one line (those rows cannot be recomputed)."""
+    rows = [{"update": u, "env_steps": 10 * u, "loss": 0.5 / u} for u in range(1, 11)]
+    text = "".join(json.dumps(row) + "\n" for row in rows).encode()
+    needed = len("".join(json.dumps(row) + "\n" for row in rows[:6]).encode())
+    offsets = random.Random(0).sample(range(len(text)), 60) + [needed - 1, needed, len(text)]
+    for offset in offsets:
+        path = tmp_path / f"metrics_{offset}.jsonl"
+        path.write_bytes(text[:offset])
+        log = MetricsLog(path)
+        if offset >= needed - 1:   # row 6 whole (its newline may be the torn byte)
+            log.truncate_after(6)
+            assert log.read() == rows[:6], offset
+        else:
+            with pytest.raises(CheckpointError, match=r"ends at update \d+, but the checkpoint "
+                                                      r"is at update 6: rows \d+-6 are lost"):
+                log.truncate_after(6)
+
+
+def test_a_damaged_line_before_the_end_is_refused_naming_file_and_line(tmp_path):
+    path = tmp_path / "metrics.jsonl"
+    rows = [json.dumps({"update": u}) for u in range(1, 6)]
+    rows[2] = rows[2][:7] + "\x00garbage"
+    path.write_text("\n".join(rows) + "\n")
+    with pytest.raises(CheckpointError, match=r"metrics.jsonl:3: not a metrics row"):
+        MetricsLog(path).truncate_after(5)
+
+
+def test_resume_recovers_a_torn_last_metrics_line(reference_run, tmp_path):
+    """A crash mid-write leaves half a row after the last checkpoint: --resume drops it and the
+    run's metrics equal the uninterrupted run's."""
+    run_dir = tmp_path / "torn"
+    shutil.copytree(reference_run, run_dir)
+    with open(run_dir / "metrics.jsonl", "ab") as f:
+        f.write(b'{"update": 99999, "env_st')
+    result = zone("train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
+    assert result.returncode == 0, result.stderr
+    assert (without_timing(MetricsLog(run_dir / "metrics.jsonl").read())
+            == without_timing(MetricsLog(reference_run / "metrics.jsonl").read()))
+    lost = tmp_path / "lost"
+    shutil.copytree(reference_run, lost)
+    lines = (lost / "metrics.jsonl").read_bytes().splitlines(keepends=True)
+    (lost / "metrics.jsonl").write_bytes(b"".join(lines[:-3]) + lines[-3][:10])
+    result = zone("train", "--resume", "--run-dir", str(lost), "--no-progress", "--no-gifs")
+    assert result.returncode != 0
+    assert "are lost" in result.stderr and len(result.stderr.strip().splitlines()) == 1

@@ -139,12 +139,31 @@ class MetricsLog:
         self.path = Path(path)
 
     def truncate_after(self, update: int) -> None:
-        """Drops lines past ``update`` (left by a run that died after its last checkpoint)."""
+        """Cuts the log back to the rows of updates 1 .. ``update`` (a checkpoint's): the rows
+        past it, left by a run that died after its last checkpoint, are computed again on
+        resume. A torn last line (a crash mid-write) is dropped with them. A malformed line
+        before the last, or a log that lacks some of the rows up to ``update``, cannot be
+        recovered and stops with one line naming the file (and the line)."""
         if not self.path.exists():
             return
-        kept = [line for line in self.path.read_text().splitlines()
-                if line.strip() and json.loads(line)["update"] <= update]
-        write_atomic(self.path, "".join(line + "\n" for line in kept).encode())
+        lines = self.path.read_bytes().split(b"\n")
+        kept, last = [], 0
+        for number, line in enumerate(lines, start=1):
+            if not line.strip():
+                continue
+            row = _parse_row(line)
+            if row is None:
+                if any(rest.strip() for rest in lines[number:]):
+                    raise CheckpointError(f"{self.path}:{number}: not a metrics row (the log is "
+                                          f"damaged before its end)")
+                break  # the torn last line of a write that never finished
+            if row["update"] <= update:
+                kept.append(line)
+                last = max(last, row["update"])
+        if last < update:
+            raise CheckpointError(f"{self.path} ends at update {last}, but the checkpoint is at "
+                                  f"update {update}: rows {last + 1}-{update} are lost")
+        write_atomic(self.path, b"".join(line + b"\n" for line in kept))
 
     def append(self, rows: list[dict]) -> None:
         with open(self.path, "a") as f:
@@ -157,6 +176,17 @@ class MetricsLog:
         if not self.path.exists():
             return []
         return [json.loads(line) for line in self.path.read_text().splitlines() if line.strip()]
+
+
+def _parse_row(line: bytes) -> dict | None:
+    """A metrics line as a dict with an int ``update``, or None where it is not one."""
+    try:
+        row = json.loads(line)
+    except (json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not isinstance(row, dict) or not isinstance(row.get("update"), int):
+        return None
+    return row
 
 
 def finite_only(row: dict) -> dict:
