@@ -259,3 +259,23 @@ def test_resume_recovers_a_torn_last_metrics_line(reference_run, tmp_path):
     result = zone("train", "--resume", "--run-dir", str(lost), "--no-progress", "--no-gifs")
     assert result.returncode != 0
     assert "are lost" in result.stderr and len(result.stderr.strip().splitlines()) == 1
+
+
+def test_the_same_command_with_resume_continues_and_a_changed_flag_is_refused(reference_run,
+                                                                              tmp_path):
+    """Resuming as people do it: the training command again, plus --resume, continues the run
+    (growing it with --total-steps); a flag that changes the run is refused naming the field
+    and both values."""
+    run_dir = tmp_path / "again"
+    shutil.copytree(reference_run, run_dir)
+    longer = [a if a != str(4 * 16 * 200) else str(4 * 16 * 204) for a in TINY]
+    result = zone("train", *longer, "--run-dir", str(run_dir), "--resume")
+    assert result.returncode == 0, result.stderr
+    rows = MetricsLog(run_dir / "metrics.jsonl").read()
+    assert [row["update"] for row in rows] == list(range(1, 205))
+    assert (without_timing(rows[:200])
+            == without_timing(MetricsLog(reference_run / "metrics.jsonl").read()))
+    result = zone("train", *TINY, "--seed", "5", "--run-dir", str(run_dir), "--resume")
+    assert result.returncode != 0
+    message = result.stderr.strip().splitlines()
+    assert len(message) == 1 and "seed is 0 there, 5 here" in message[0], result.stderr

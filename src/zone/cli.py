@@ -132,12 +132,22 @@ def _train(argv: list[str]) -> int:
     if args.seeds is not None:
         saved = seed_dir(args.run_dir, parse_seeds(args.seeds)[0]) / "config.json"
     if args.resume and saved.exists():
-        if _explicit_config(argv):
-            return _fail("--resume continues with the run's saved config; only --total-steps may change")
-        total_steps_given = any(a.split("=")[0] == "--total-steps" for a in argv)
         saved_config = config_lib.load(saved)
-        config = (dataclasses.replace(saved_config, total_steps=config.total_steps)
-                  if total_steps_given else saved_config)
+        if _explicit_config(argv):
+            # The same command plus --resume continues; a flag that changes the run is refused.
+            from zone.run.files import config_differences
+            from zone.run.train import RESUMABLE_CHANGES
+            ignore = RESUMABLE_CHANGES + (("seed",) if args.seeds is not None else ())
+            differences = config_differences(
+                config_lib.with_defaults(config_lib.to_dict(saved_config)),
+                config_lib.to_dict(config), ignore)
+            if differences:
+                return _fail(f"--resume continues {saved.parent}'s saved config, and this command "
+                             f"changes it: {'; '.join(differences[:3])} (only --total-steps and "
+                             f"--rounds may change)")
+        grown = {name: getattr(config, name) for name in ("total_steps", "rounds")
+                 if any(a.split("=")[0] == f"--{name.replace('_', '-')}" for a in argv)}
+        config = dataclasses.replace(saved_config, **grown)
     seeds = parse_seeds(args.seeds) if args.seeds is not None else None
     trainer = Trainer(config, args.run_dir, resume=args.resume, progress=args.progress, seeds=seeds)
     results = trainer.run()
@@ -151,9 +161,9 @@ def _train(argv: list[str]) -> int:
 
 
 def _explicit_config(argv: list[str]) -> bool:
-    """Whether the command line sets any training field besides --total-steps."""
+    """Whether the command line sets any training field besides the run's length."""
     allowed = {"--run-dir", "--resume", "--no-resume", "--progress", "--no-progress", "--gifs",
-               "--no-gifs", "--total-steps", "--seeds"}
+               "--no-gifs", "--total-steps", "--rounds", "--seeds"}
     return any(a.startswith("--") and a.split("=")[0] not in allowed for a in argv)
 
 
