@@ -143,7 +143,7 @@ def play(world, sac: SAC, key, students: SACState, buffers: replay.ReplayBuffer,
 
     The replay buffer stays out of the loop's carry: the round's transitions are kept in an
     episode store (T x K rows per student), an update samples the buffer as it would be with
-    them written (``sample_with_episode``: the same slots, the same draws), and they are
+    them written (``replay.sample_as_if_added``: the same slots, the same draws), and they are
     written once, after the loop. A loop that carried the buffer would, under a ``vmap`` over
     seeds, select between the old and the new buffer (millions of rows) at every step."""
     k, horizon, gamma = goals.shape[0], world.max_steps, sac.config.gamma
@@ -156,7 +156,7 @@ def play(world, sac: SAC, key, students: SACState, buffers: replay.ReplayBuffer,
         split_grid(reset_key, pair, k), goals)
     act = jax.vmap(sac.act)
     learn = jax.vmap(sac.update)
-    sample = jax.vmap(functools.partial(sample_with_episode, batch_size=batch_size))
+    sample = jax.vmap(functools.partial(replay.sample_as_if_added, batch_size=batch_size))
     env_step = jax.vmap(jax.vmap(world.step))
     empty = replay.Transition(
         obs=jnp.zeros((pair, rows, obs_dim)), action=jnp.zeros((pair, rows, action_dim)),
@@ -231,24 +231,6 @@ def play(world, sac: SAC, key, students: SACState, buffers: replay.ReplayBuffer,
     return (students, buffers, steps,
             Episodes(transitions=per_step, alive=alive, success=success, returns=returns,
                      discounted=discounted, length=length), learner)
-
-
-def sample_with_episode(key: jax.Array, buffer: replay.ReplayBuffer,
-                        episode: replay.Transition, order: jax.Array, count: jax.Array,
-                        batch_size: int) -> replay.Transition:
-    """``replay.sample`` of ``buffer`` as it would be with the first ``count`` rows of
-    ``episode`` (R rows, taken in the index order ``order`` (R,)) written to it: the same key
-    draws the same slots, and a slot the write would have filled reads its episode row."""
-    filled = jnp.minimum(buffer.size + count, buffer.capacity)
-    slots = jax.random.randint(key, (batch_size,), 0, jnp.maximum(filled, 1))
-    offset = (slots - buffer.position) % buffer.capacity
-    from_episode = offset < count
-    rows = order[jnp.minimum(offset, order.shape[0] - 1)]
-    return jax.tree_util.tree_map(
-        lambda stored, new: jnp.where(
-            from_episode.reshape(from_episode.shape + (1,) * (stored.ndim - 1)),
-            new[rows], stored[slots]),
-        buffer.transitions(), episode)
 
 
 def split_grid(key: jax.Array, rows: int, columns: int) -> jax.Array:

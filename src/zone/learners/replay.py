@@ -10,7 +10,7 @@ ring is a ``flax.struct`` pytree and every function is pure and jittable:
   every field of ``Transition``) at once; where ``mask`` (N,) is False the transition never
   enters (the curriculum's REJECT keeps rejected episodes out of the student's buffer this way);
 - ``sample(key, buffer, batch_size)``: a ``Transition`` batch drawn uniformly over the filled
-  slots.
+  slots; ``sample_as_if_added`` the same with rows not yet written counted in.
 
 The reference stores two flags per step, ``not_done`` and ``not_done_no_max`` (the second with a
 time-limit cut counted as not done), and SAC learns from the second only (cusp ``agents/sac.py``
@@ -112,5 +112,29 @@ def sample(key: jax.Array, buffer: ReplayBuffer, batch_size: int) -> Transition:
     (as the reference's ``randint``), a ``Transition`` with leading axis ``batch_size``. The
     filled slots are always 0 .. size - 1: the ring fills from slot 0 and, once full, every slot
     is filled. On an empty buffer it returns slot 0's zeros."""
-    slots = jax.random.randint(key, (batch_size,), 0, jnp.maximum(buffer.size, 1))
+    slots = _draw_slots(key, buffer.size, batch_size)
     return jax.tree_util.tree_map(lambda store: store[slots], buffer.transitions())
+
+
+def sample_as_if_added(key: jax.Array, buffer: ReplayBuffer, pending: Transition,
+                       order: jax.Array, count: jax.Array, batch_size: int) -> Transition:
+    """``sample`` of the buffer as it would be after ``add`` of the first ``count`` of the
+    pending rows (R rows, taken in the index order ``order`` (R,)), without writing them: the
+    same key draws the same slots, and a slot the write would fill reads its pending row. An
+    episode loop samples so while its steps are held outside the buffer (written once, after
+    it)."""
+    slots = _draw_slots(key, jnp.minimum(buffer.size + count, buffer.capacity), batch_size)
+    offset = (slots - buffer.position) % buffer.capacity
+    from_pending = offset < count
+    rows = order[jnp.minimum(offset, order.shape[0] - 1)]
+    return jax.tree_util.tree_map(
+        lambda stored, new: jnp.where(
+            from_pending.reshape(from_pending.shape + (1,) * (stored.ndim - 1)),
+            new[rows], stored[slots]),
+        buffer.transitions(), pending)
+
+
+def _draw_slots(key: jax.Array, filled: jax.Array, batch_size: int) -> jax.Array:
+    """``batch_size`` slots uniform with replacement over the ``filled`` first ones (slot 0 of
+    an empty buffer), as the reference's ``randint``."""
+    return jax.random.randint(key, (batch_size,), 0, jnp.maximum(filled, 1))
