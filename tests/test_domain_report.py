@@ -11,7 +11,7 @@ import subprocess
 import numpy as np
 import pytest
 
-from zone.report.build import Group, Run, _data_uri, build_report, find_runs, group_runs
+from zone.report.build import SCORES, Group, Run, _data_uri, build_report, find_runs, group_runs
 from zone.report.domain_page import OOD_RETURN, OOD_SUCCESS, by_domain, domain_band, final_summary
 from zone.run import config as config_lib
 from zone.run.config import preset, replace_nested
@@ -22,6 +22,7 @@ VARIANTS = (("paired", "none"), ("paired", "reject+grad"))
 SEEDS = (0, 1)
 FIGURES = ("ood_success", "return_success", "in_success", "zone")
 MIN_FIGURE_BYTES = 1000
+FINAL = next(iter(SCORES))       # the score tables' row of each seed's final evaluation
 
 
 def tiny(algo: str, zone: str):
@@ -81,11 +82,13 @@ def hand_iqm(values):
     return sum(middle) / len(middle)
 
 
-def table_row(page, domain, variant):
-    """The cells of ``variant``'s row in ``domain``'s final-score table."""
+def table_row(page, domain, variant, score=FINAL):
+    """The cells after the variant and the score (``-`` for a variant not evaluated yet) of
+    ``variant``'s row of ``score`` in ``domain``'s final-score table."""
     section = page.split(f"<h2 id='{domain}'>")[1].split("<h2")[0]
     table = section.split("Final out-of-domain scores")[1]
-    row = re.search(rf"<tr><td>{re.escape(variant)}</td>(.*?)</tr>", table).group(1)
+    row = re.search(rf"<tr><td>{re.escape(variant)}</td><td>{re.escape(score)}</td>(.*?)</tr>",
+                    table).group(1)
     return re.findall(r"<td[^>]*>(.*?)</td>", row)
 
 
@@ -143,7 +146,7 @@ def test_the_final_table_is_the_iqm_of_each_seeds_last_evaluation(runs, tmp_path
     improvement = wins / (len(success[other]) * len(success[base]))
     assert improvement == 0.75
 
-    groups = {g.name: g for g in by_domain(group_runs(find_runs([root])))["point-mass"]}
+    groups = {g.name: g for g in by_domain(group_runs(find_runs([root])[0]))["point-mass"]}
     summary = final_summary(groups["paired+reject+grad"], groups["paired"])
     assert summary["success_iqm"][0] == pytest.approx(hand_iqm(success[other]))
     assert summary["return_iqm"][0] == pytest.approx(hand_iqm(returns[other]))
@@ -182,7 +185,7 @@ def test_a_run_without_evaluations_or_pictures_yet_still_reports(runs, tmp_path)
     # Beside an evaluated variant: its numbers, and no improvement over an unevaluated base.
     shutil.copytree(runs / "paired+reject+grad", root / "paired+reject+grad")
     page = build_report([root], tmp_path / "beside").read_text()
-    assert table_row(page, "point-mass", "paired")[0] == "not evaluated yet"
+    assert table_row(page, "point-mass", "paired", "-")[0] == "not evaluated yet"
     cells = table_row(page, "point-mass", "paired+reject+grad")
     assert re.fullmatch(r"\d\.\d\d \[\d\.\d\d, \d\.\d\d\]", cells[0]) and cells[2] == "-"
 
@@ -195,7 +198,7 @@ def test_each_domain_gets_its_own_section_and_bands(runs, tmp_path):
     for config_path in other.rglob("config.json"):
         config = json.loads(config_path.read_text())
         config_path.write_text(json.dumps({**config, "world": "walker"}))
-    sections = by_domain(group_runs(find_runs([runs, other])))
+    sections = by_domain(group_runs(find_runs([runs, other])[0]))
     assert list(sections) == ["point-mass", "walker"]
     for groups in sections.values():
         assert [len(g.runs) for g in groups] == [len(SEEDS)] * len(VARIANTS)
@@ -230,10 +233,10 @@ def test_a_band_pairs_the_seeds_round_by_round_at_their_mean_steps(tmp_path):
         return Run(tmp_path, {"seed": seed, "world": "point-mass"}, {}, rows)
 
     group = Group("paired", [run(0, [10, 30, 50], [0.0, 0.5, 1.0]), run(1, [20, 40], [0.0, 1.0])])
-    steps, mean, low, high = domain_band(group, OOD_SUCCESS)
-    np.testing.assert_allclose(steps, [15, 35])
-    np.testing.assert_allclose(mean, [0.0, 0.75])
-    assert low[1] == 0.5 and high[1] == 1.0
+    band = domain_band(group, OOD_SUCCESS)
+    np.testing.assert_allclose(band.steps, [15, 35])
+    np.testing.assert_allclose(band.mean, [0.0, 0.75])
+    assert band.low[1] == 0.5 and band.high[1] == 1.0 and band.seeds == 2
     assert domain_band(group, "eval/in/success") is None
 
 

@@ -14,15 +14,14 @@ from pathlib import Path
 import numpy as np
 
 from zone.envs.domains.worlds import NAMES as DOMAINS
-from zone.report import stats
-from zone.report.build import (SMOOTHING, Group, Run, _band_plot, _figure_files, _img,
-                               _interval, base_of, group_colours, runs_table, series,
+from zone.report.build import (SMOOTHING, Band, Group, Run, _band_plot, _figure_files, _img,
+                               base_of, cell, final_value, group_colours, improvement_ci,
+                               iqm_ci, mean_ci, runs_table, score_table, seed_band, seed_scores,
                                three_points)
 
 OOD_SUCCESS, OOD_RETURN = "eval/ood/success", "eval/ood/return"
 IN_SUCCESS = "eval/in/success"
 REJECTION, GRAD_NORM = "zone/rejection_rate", "zone/grad_norm"
-BAND_SAMPLES = 500        # bootstrap resamples per point of a curve's band (as the maze page's)
 PANEL_SIZE = (5.0, 3.4)   # inches per panel of a figure
 SUCCESS_LIMITS = (-0.02, 1.02)
 
@@ -61,53 +60,24 @@ def by_domain(groups: list[Group]) -> dict[str, list[Group]]:
 # -- numbers ------------------------------------------------------------------------------------
 
 
-def domain_band(group: Group, key: str, smooth: int = 1):
-    """(steps, mean, low, high) over the group's seeds, point by point at the rounds every seed
-    logged ``key``. Every seed logs at the same rounds, but a round's environment steps differ
-    between seeds (an episode ends once its goal is reached), so a point's step is the seeds'
-    mean there. ``smooth`` > 1: a running mean over that many points first. None without
-    points."""
-    curves = [series(run, key) for run in group.runs]
-    curves = [(s, v) for s, v in curves if len(s)]
-    if not curves:
-        return None
-    length = min(len(s) for s, _ in curves)
-    steps = np.stack([s[:length] for s, _ in curves]).mean(axis=0)
-    values = np.stack([v[:length] for _, v in curves])
-    if smooth > 1 and length >= smooth:
-        kernel = np.ones(smooth) / smooth
-        values = np.stack([np.convolve(v, kernel, mode="valid") for v in values])
-        steps = steps[smooth - 1:]
-    bands = np.array([stats.bootstrap_ci(values[:, i], samples=BAND_SAMPLES, seed=i)
-                      for i in range(values.shape[1])])
-    return steps, bands[:, 0], bands[:, 1], bands[:, 2]
+def domain_band(group: Group, key: str, smooth: int = 1) -> Band | None:
+    """The band over the group's seeds, point by point at the rounds every seed logged ``key``.
+    Every seed logs at the same rounds, but a round's environment steps differ between seeds
+    (an episode ends once its goal is reached), so a point's step is the seeds' mean there."""
+    return seed_band(group, key, smooth, mean_steps=True)
 
 
-def final_values(group: Group, key: str) -> np.ndarray:
-    """Each seed's last logged ``key`` (seeds that never logged it are left out)."""
-    finals = [series(run, key)[1] for run in group.runs]
-    return np.array([values[-1] for values in finals if len(values)])
-
-
-def final_summary(group: Group, base: Group | None) -> dict:
-    """The final-score table's numbers for ``group``, each (value, low, high) or None: the mean
-    and IQM of the seeds' last OOD success and return, and the probability that its final OOD
-    success beats ``base``'s."""
-    success, returns = final_values(group, OOD_SUCCESS), final_values(group, OOD_RETURN)
-    base_success = final_values(base, OOD_SUCCESS) if base is not None else np.zeros(0)
-
-    def mean_and_iqm(scores):
-        if not len(scores):
-            return None, None
-        return stats.bootstrap_ci(scores), stats.stratified_bootstrap_ci(scores[:, None])
-
-    summary = {}
-    summary["success"], summary["success_iqm"] = mean_and_iqm(success)
-    summary["return"], summary["return_iqm"] = mean_and_iqm(returns)
-    summary["improvement"] = (stats.probability_of_improvement_ci(success[:, None],
-                                                                  base_success[:, None])
-                              if len(success) and len(base_success) else None)
-    return summary
+def final_summary(group: Group, base: Group | None, score=final_value) -> dict:
+    """The score table's numbers for ``group`` with each seed's ``score`` of its evaluations
+    (its last by default), each (value, low, high) or None: the mean and IQM of the seeds' OOD
+    success and return, and the probability that its OOD success beats ``base``'s (the text
+    SINGLE_SEED where either has one seed)."""
+    success = seed_scores(group, OOD_SUCCESS, score)
+    returns = seed_scores(group, OOD_RETURN, score)
+    base_success = seed_scores(base, OOD_SUCCESS, score) if base is not None else np.zeros(0)
+    return {"success": mean_ci(success), "success_iqm": iqm_ci(success[:, None]),
+            "return": mean_ci(returns), "return_iqm": iqm_ci(returns[:, None]),
+            "improvement": improvement_ci(success[:, None], base_success[:, None])}
 
 
 # -- figures ------------------------------------------------------------------------------------
@@ -168,32 +138,26 @@ def domain_figures(domain: str, groups: list[Group], out: Path) -> dict[str, Pat
 # -- the page -----------------------------------------------------------------------------------
 
 
-def _cell(numbers) -> str:
-    """A table cell of (value, low, high), or a dash without numbers."""
-    return f"<td>{_interval(*numbers)}</td>" if numbers is not None else "<td>-</td>"
-
-
 def final_table(groups: list[Group]) -> str:
-    """The final OOD success (mean, IQM, probability of improvement over the base algorithm) and
-    the final OOD return (mean, IQM) per group, intervals over seeds."""
+    """The OOD success (mean, IQM, probability of improvement over the base algorithm) and the
+    OOD return (mean, IQM) per group, of each seed's final evaluation and of its last quarter,
+    intervals over seeds."""
     names = [g.name for g in groups]
-    table = ["<table><tr><th>variant</th><th>OOD success</th><th>IQM</th>"
-             "<th>P(improvement over base)</th><th>OOD return</th><th>IQM</th><th>seeds</th></tr>"]
-    for group in groups:
+
+    def scores(group, score):
+        """The row's cells; None where the group has no OOD success yet."""
         base_name = base_of(group, names)
         base = groups[names.index(base_name)] if base_name is not None else None
-        summary = final_summary(group, base)
-        row = f"<tr><td>{html.escape(group.name)}</td>"
+        summary = final_summary(group, base, score)
         if summary["success"] is None:
-            row += "<td colspan=5>not evaluated yet</td>"
-        else:
-            improvement = summary["improvement"]
-            row += (_cell(summary["success"]) + _cell(summary["success_iqm"])
-                    + (f"<td>{_interval(*improvement)} over {html.escape(base_name)}</td>"
-                       if improvement is not None else "<td>-</td>")
-                    + _cell(summary["return"]) + _cell(summary["return_iqm"]))
-        table.append(row + f"<td>{len(group.runs)}</td></tr>")
-    return "".join(table) + "</table>"
+            return None
+        over = f" over {html.escape(base_name)}" if base_name is not None else ""
+        return [cell(summary["success"]), cell(summary["success_iqm"]),
+                cell(summary["improvement"], over), cell(summary["return"]),
+                cell(summary["return_iqm"])]
+
+    return score_table(groups, ["OOD success", "IQM", "P(improvement over base)", "OOD return",
+                                "IQM"], scores)
 
 
 def _goal_pictures(groups: list[Group]) -> list[str]:

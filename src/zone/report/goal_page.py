@@ -12,17 +12,11 @@ from pathlib import Path
 
 import numpy as np
 
-from zone.report import stats
-from zone.report.build import (SMOOTHING, Group, _band_plot, _figure_files, _img, _interval,
-                               base_of, group_colours, runs_table, series, three_points)
+from zone.report.build import (SMOOTHING, Group, _band_plot, _figure_files, _img, base_of, cell,
+                               group_colours, improvement_cell, iqm_ci, mean_ci, runs_table,
+                               score_table, seed_scores, three_points)
 
 COVERAGE = "eval/coverage"
-
-
-def final_coverage(group: Group) -> np.ndarray:
-    """Each seed's last coverage (seeds never evaluated are left out)."""
-    finals = [series(run, COVERAGE)[1] for run in group.runs]
-    return np.array([values[-1] for values in finals if len(values)])
 
 
 def _curves(groups: list[Group], out: Path) -> Path:
@@ -77,22 +71,20 @@ def goal_page(groups: list[Group], out: Path) -> list[str]:
              "<h2>Coverage and rejection rate over training (Figures 4 and 7)</h2>"
              + _img(curves, "coverage")]
 
-    table = ["<h2>Final coverage</h2><table><tr><th>variant</th><th>coverage</th>"
-             "<th>IQM</th><th>P(improvement over base)</th><th>seeds</th></tr>"]
-    for group in groups:
-        scores = final_coverage(group)
+    def coverage(group, score):
+        """The mean and IQM coverage over seeds, and the probability of improvement over the
+        base algorithm."""
+        scores = seed_scores(group, COVERAGE, score)
         if not len(scores):
-            table.append(f"<tr><td>{html.escape(group.name)}</td><td colspan=3>not evaluated yet"
-                         f"</td><td>{len(group.runs)}</td></tr>")
-            continue
-        row = (f"<tr><td>{html.escape(group.name)}</td><td>{_interval(*stats.bootstrap_ci(scores))}"
-               f"</td><td>{_interval(*stats.stratified_bootstrap_ci(scores[:, None]))}</td>")
+            return None
         base = base_of(group, names)
-        base_scores = final_coverage(groups[names.index(base)]) if base is not None else []
-        row += (f"<td>{_interval(*stats.probability_of_improvement_ci(scores[:, None], base_scores[:, None]))}"
-                f" over {html.escape(base)}</td>" if len(base_scores) else "<td>-</td>")
-        table.append(row + f"<td>{len(group.runs)}</td></tr>")
-    parts.append("".join(table) + "</table>")
+        base_scores = (seed_scores(groups[names.index(base)], COVERAGE, score) if base is not None
+                       else np.zeros(0))
+        return [cell(mean_ci(scores)), cell(iqm_ci(scores[:, None])),
+                improvement_cell(scores[:, None], base_scores[:, None], base)]
+
+    parts.append("<h2>Final coverage</h2>" + score_table(
+        groups, ["coverage", "IQM", "P(improvement over base)"], coverage))
 
     parts.append("<h2>Generated goals over training, coloured by label</h2>")
     for group in groups:
