@@ -176,9 +176,18 @@ def run_local(out: Path, cells: list[Cell], progress: bool = True) -> dict[str, 
 
 
 def _cell_task(out: str, cell: Cell) -> str:
-    """A Ray task's body: one cell on whichever node runs it."""
+    """A Ray task's body: one cell on whichever node runs it. Each attempt names its node in the
+    worker's log (``ray logs``), so a cell retried after its node was lost shows where it went."""
+    import os
+    import socket
+
+    import ray
+
     from zone import enable_compilation_cache
 
+    node = ray.get_runtime_context().get_node_id()
+    print(f"zone sweep: cell {cell.name} on node {node} ({socket.gethostname()}, "
+          f"pid {os.getpid()})", flush=True)
     enable_compilation_cache()
     return run_cell(Path(out), cell)
 
