@@ -24,6 +24,7 @@ from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
 from zone.nets import StudentConfig
 from zone.ppo import PPOConfig
+from zone.run import validate
 from zone.teachers.domain_gan import DomainGANConfig
 from zone.teachers.dr import DRConfig
 from zone.teachers.goal_sac import GoalTeacherConfig
@@ -202,6 +203,7 @@ class TrainConfig:
     wandb_project: str = "zone"
 
     def __post_init__(self):
+        validate.check(self)
         worlds = teacher_entry(self.algo).worlds
         if self.world not in worlds:
             named = ", ".join(worlds[:-1]) + (" or " if len(worlds) > 1 else "") + worlds[-1]

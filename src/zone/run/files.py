@@ -5,6 +5,8 @@ Layout of a run directory::
     config.json        the TrainConfig, as JSON
     metrics.jsonl      one JSON object per update
     checkpoint.zckpt   the latest checkpoint (written atomically)
+    checkpoint.previous.zckpt
+                       the one before it, which resume falls back to if the latest is damaged
     tb/                tensorboard event files
     images/            pictures of training levels, GIFs of the student on held-out mazes
     eval.json          the latest held-out evaluation (written by ``zone eval`` and at the end)
@@ -16,10 +18,12 @@ Anything that does not check out is refused with one line saying why.
 
 from __future__ import annotations
 
+import errno
 import hashlib
 import json
 import math
 import os
+import sys
 from pathlib import Path
 from typing import Callable
 
@@ -28,6 +32,8 @@ from flax import serialization
 CHECKPOINT_MAGIC = b"ZONE-CHECKPOINT\n"
 CHECKPOINT_VERSION = 1
 CHECKPOINT_NAME = "checkpoint.zckpt"
+PREVIOUS_CHECKPOINT_NAME = "checkpoint.previous.zckpt"
+DAMAGED_CHECKPOINT_NAME = "checkpoint.damaged.zckpt"
 METRICS_NAME = "metrics.jsonl"
 GOALS_NAME = "goals.jsonl"
 CONFIG_NAME = "config.json"
@@ -38,18 +44,58 @@ class CheckpointError(ValueError):
     """A checkpoint that cannot be used; the message is one line saying why."""
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Writes ``data`` to ``path`` so that readers see the old file or the new one, never half."""
+class DamagedCheckpointError(CheckpointError):
+    """A checkpoint whose bytes do not check out (unreadable, truncated, altered), as opposed to
+    a sound one written under another config."""
+
+
+class RunFileError(Exception):
+    """A run's file that could not be written (full disk, no permission, read-only place); the
+    message is one line naming the file and the reason, ``errno`` the OS's code."""
+
+    def __init__(self, message: str, errno_code: int | None):
+        super().__init__(message)
+        self.errno = errno_code
+
+
+def file_error(err: OSError, path: Path) -> RunFileError:
+    """``err`` (raised while writing ``path``) as one line: the file, the reason, its errno."""
+    code = errno.errorcode.get(err.errno, str(err.errno)) if err.errno else type(err).__name__
+    reason = err.strerror or str(err)
+    return RunFileError(f"cannot write {path}: {reason} ({code})", err.errno)
+
+
+def write_atomic(path: Path, data: bytes, keep_previous: Path | None = None) -> None:
+    """Writes ``data`` to ``path`` so that readers see the old file or the new one, never half;
+    with ``keep_previous`` the old one is moved there once the new one is written in full. A
+    failed write leaves the old file as it was and raises RunFileError."""
     path = Path(path)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        if keep_previous is not None and path.exists():
+            os.replace(path, keep_previous)
+        os.replace(tmp, path)
+    except OSError as err:
+        _remove_quietly(tmp)
+        raise file_error(err, path) from None
+
+
+def _remove_quietly(path: Path) -> None:
+    try:
+        os.unlink(path)
+    except OSError:
+        pass
 
 
 def save_checkpoint(path: Path, state, update: int, config: dict) -> None:
+    """Writes the checkpoint at ``path`` atomically, the one it replaces kept as
+    ``checkpoint.previous.zckpt`` beside it (the new one is written in full before either is
+    touched, so a failed write leaves both as they were)."""
+    path = Path(path)
     payload = serialization.to_bytes(state)
     header = {
         "version": CHECKPOINT_VERSION,
@@ -58,7 +104,34 @@ def save_checkpoint(path: Path, state, update: int, config: dict) -> None:
         "payload_bytes": len(payload),
         "payload_sha256": hashlib.sha256(payload).hexdigest(),
     }
-    write_atomic(path, CHECKPOINT_MAGIC + json.dumps(header, sort_keys=True).encode() + b"\n" + payload)
+    write_atomic(path, CHECKPOINT_MAGIC + json.dumps(header, sort_keys=True).encode() + b"\n"
+                 + payload, keep_previous=path.with_name(PREVIOUS_CHECKPOINT_NAME))
+
+
+def checkpoint_candidates(run_dir: Path) -> list[Path]:
+    """The checkpoints a resume may start from, newest first (those that exist). A save that
+    died between its two renames leaves only the previous one."""
+    return [p for p in (Path(run_dir) / CHECKPOINT_NAME, Path(run_dir) / PREVIOUS_CHECKPOINT_NAME)
+            if p.exists()]
+
+
+def load_latest_checkpoint(run_dir: Path, target, config: dict, ignore: tuple[str, ...] = (),
+                           upgrade: Callable[[dict], dict] = lambda saved: saved):
+    """``load_checkpoint`` of the run's latest checkpoint, falling back to the previous one
+    with a one-line warning when the latest is damaged (it is then set aside as
+    ``checkpoint.damaged.zckpt``). A checkpoint of another config stops as ever. Returns (state,
+    update), or None when the run has no checkpoint."""
+    candidates = checkpoint_candidates(run_dir)
+    for i, path in enumerate(candidates):
+        try:
+            return load_checkpoint(path, target, config, ignore, upgrade)
+        except DamagedCheckpointError as err:
+            if i + 1 == len(candidates):
+                raise
+            print(f"zone: warning: {err}; resuming from {candidates[i + 1].name} instead",
+                  file=sys.stderr)
+            os.replace(path, path.with_name(DAMAGED_CHECKPOINT_NAME))
+    return None
 
 
 def read_checkpoint_header(path: Path) -> tuple[dict, bytes]:
@@ -67,9 +140,9 @@ def read_checkpoint_header(path: Path) -> tuple[dict, bytes]:
     try:
         data = path.read_bytes()
     except OSError as err:
-        raise CheckpointError(f"cannot read checkpoint {path}: {err.strerror}") from None
+        raise DamagedCheckpointError(f"cannot read checkpoint {path}: {err.strerror}") from None
     if not data.startswith(CHECKPOINT_MAGIC):
-        raise CheckpointError(f"{path} is not a zone checkpoint (bad magic line)")
+        raise DamagedCheckpointError(f"{path} is not a zone checkpoint (bad magic line)")
     rest = data[len(CHECKPOINT_MAGIC):]
     line_end = rest.find(b"\n")
     try:
@@ -77,15 +150,15 @@ def read_checkpoint_header(path: Path) -> tuple[dict, bytes]:
         payload = rest[line_end + 1:]
         expected_bytes, expected_hash = header["payload_bytes"], header["payload_sha256"]
     except (ValueError, KeyError, TypeError):
-        raise CheckpointError(f"{path} is corrupt: unreadable header") from None
+        raise DamagedCheckpointError(f"{path} is corrupt: unreadable header") from None
     if header.get("version") != CHECKPOINT_VERSION:
         raise CheckpointError(f"{path} has format version {header.get('version')}, "
                               f"this zone reads version {CHECKPOINT_VERSION}")
     if len(payload) != expected_bytes:
-        raise CheckpointError(f"{path} is corrupt: payload is {len(payload)} bytes, "
-                              f"header says {expected_bytes} (truncated write?)")
+        raise DamagedCheckpointError(f"{path} is corrupt: payload is {len(payload)} bytes, "
+                                     f"header says {expected_bytes} (truncated write?)")
     if hashlib.sha256(payload).hexdigest() != expected_hash:
-        raise CheckpointError(f"{path} is corrupt: payload checksum does not match")
+        raise DamagedCheckpointError(f"{path} is corrupt: payload checksum does not match")
     return header, payload
 
 
@@ -166,11 +239,16 @@ class MetricsLog:
         write_atomic(self.path, b"".join(line + b"\n" for line in kept))
 
     def append(self, rows: list[dict]) -> None:
-        with open(self.path, "a") as f:
-            for row in rows:
-                f.write(json.dumps(finite_only(row)) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
+        """Appends the rows (a failed write raises RunFileError; the torn line it may leave is
+        recovered on resume)."""
+        try:
+            with open(self.path, "a") as f:
+                for row in rows:
+                    f.write(json.dumps(finite_only(row)) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+        except OSError as err:
+            raise file_error(err, self.path) from None
 
     def read(self) -> list[dict]:
         if not self.path.exists():

@@ -4,6 +4,11 @@ between them, and resume from the last checkpoint.
 Everything a run computes depends only on its config (the seed included), never on when it
 was interrupted: the chunk boundaries, evaluation keys and checkpoint points are fixed by the
 update count, so a resumed run writes the same ``metrics.jsonl`` as one never stopped.
+
+What keeps a run from being lost: one writer per run directory (``zone.run.lock``); the last two
+checkpoints, the older one used when the latest is damaged; the metrics cut back to the
+checkpoint on resume; a stop at the first non-finite parameter, keeping the last good checkpoint;
+SIGINT or SIGTERM answered by a checkpoint at the end of the current chunk.
 """
 
 from __future__ import annotations
@@ -12,6 +17,9 @@ import dataclasses
 import functools
 import json
 import math
+import signal
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -28,8 +36,10 @@ from zone.nets import make_student
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, GOALS_NAME, METRICS_NAME, RUN_INFO_NAME,
-                            CheckpointError, MetricsLog, finite_only, load_checkpoint, run_info,
-                            save_checkpoint, write_atomic)
+                            CheckpointError, MetricsLog, checkpoint_candidates, file_error,
+                            finite_only, load_latest_checkpoint, run_info, save_checkpoint,
+                            write_atomic)
+from zone.run.lock import FolderLock
 from zone.teachers.registry import entry as teacher_entry
 from zone import zpd
 from zone.zpd import RejectConfig
@@ -216,16 +226,17 @@ class _SeedRun:
 
     def start(self, fresh: CurriculumState, resume: bool) -> tuple[CurriculumState, int]:
         """The state to continue from (a checkpoint's, or ``fresh``) and its update count."""
-        run_dir, checkpoint = self.run_dir, self.run_dir / CHECKPOINT_NAME
+        run_dir = self.run_dir
         config_dict = config_lib.to_dict(self.config)
-        if resume and checkpoint.exists():
-            state, update = load_checkpoint(checkpoint, fresh, config_dict, RESUMABLE_CHANGES,
-                                            upgrade=config_lib.with_defaults)
+        loaded = (load_latest_checkpoint(run_dir, fresh, config_dict, RESUMABLE_CHANGES,
+                                         upgrade=config_lib.with_defaults) if resume else None)
+        if loaded is not None:
+            state, update = loaded
             self.log.truncate_after(update)
             self.goals.truncate_after(update)
             config_lib.save(self.config, run_dir / CONFIG_NAME)
             return state, update
-        if not resume and (checkpoint.exists() or self.log.path.exists()):
+        if not resume and (checkpoint_candidates(run_dir) or self.log.path.exists()):
             raise CheckpointError(f"{run_dir} already holds a run: pass --resume to continue it, "
                                   f"or choose another --run-dir")
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -256,20 +267,26 @@ class _SeedRun:
     def write(self, rows: list[dict]) -> None:
         self.log.append(rows)
         if self.writer is not None:
-            for row in rows:
-                for k, v in row.items():
-                    if k != "update" and v is not None and np.isfinite(v):
-                        self.writer.add_scalar(k, v, row["env_steps"])
-            self.writer.flush()
+            try:
+                for row in rows:
+                    for k, v in row.items():
+                        if k != "update" and v is not None and np.isfinite(v):
+                            self.writer.add_scalar(k, v, row["env_steps"])
+                self.writer.flush()
+            except OSError as err:
+                self.writer = None  # closing it would write again
+                raise file_error(err, self.run_dir / "tb") from None
         if self.wandb is not None:
             for row in rows:
                 self.wandb.log(finite_only(row), step=row["update"])
 
     def close(self) -> None:
+        """Closes the loggers (idempotent)."""
         if self.writer is not None:
             self.writer.close()
         if self.wandb is not None:
             self.wandb.finish()
+        self.writer = self.wandb = None
 
 
 class Trainer:
@@ -282,8 +299,10 @@ class Trainer:
     """
 
     def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False,
-                 progress: bool = True, seeds: tuple[int, ...] | None = None):
+                 progress: bool = True, seeds: tuple[int, ...] | None = None,
+                 allow_nonfinite: bool = False, handle_signals: bool = False):
         self.config, self.run_dir, self.progress = config, Path(run_dir), progress
+        self.allow_nonfinite, self.handle_signals = allow_nonfinite, handle_signals
         self.batched = seeds is not None
         if self.batched:
             if not seeds or len(set(seeds)) != len(seeds):
@@ -296,7 +315,23 @@ class Trainer:
         self.num_updates = updates_for(config)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
         self._compiled: dict[int, object] = {}
-        self.state, self.start_update = self._initial_state(resume)
+        self._locks = [FolderLock(run.run_dir, "zone train") for run in self.runs]
+        try:
+            for lock in self._locks:
+                lock.acquire()
+            self.state, self.start_update = self._initial_state(resume)
+        except BaseException:
+            self.close()
+            raise
+        self._state_paths = _float_leaf_paths(self.state, self.batched)
+
+    def close(self) -> None:
+        """Closes the loggers and lets the run directories go (``run`` does at its end);
+        idempotent."""
+        for run in self.runs:
+            run.close()
+        for lock in self._locks:
+            lock.release()
 
     @property
     def seeds(self) -> list[int]:
@@ -328,6 +363,15 @@ class Trainer:
 
     def run(self) -> dict:
         """Trains to ``total_steps``; returns the last held-out evaluation (of the first seed)."""
+        try:
+            for lock in self._locks:
+                lock.acquire()
+            with _StopOnSignal(self.handle_signals) as stop:
+                return self._train(stop)
+        finally:
+            self.close()
+
+    def _train(self, stop: "_StopOnSignal") -> dict:
         config, steps_per_update = self.config, self.curriculum.steps_per_update
         eval_chunks = _every_chunks(config.eval.every, self.chunk)
         checkpoint_chunks = _every_chunks(config.checkpoint_every, self.chunk)
@@ -343,9 +387,12 @@ class Trainer:
                 chunk_fn = self._compile(length)
                 steps_before = self._steps_so_far()
                 started = time.perf_counter()
-                self.state, metrics, levels = chunk_fn(self.state)
-                metrics, levels = jax.device_get((metrics, levels))
+                state, metrics, levels, finite = chunk_fn(self.state)
+                metrics, levels, finite = jax.device_get((metrics, levels, finite))
                 elapsed = time.perf_counter() - started
+                if not self.allow_nonfinite and not finite.all():
+                    self._stop_nonfinite(finite, metrics, update, length)
+                self.state = state
                 # A domain's rounds report the steps they took; the others take a fixed number.
                 counted = metrics.pop("env_steps", None)
                 chunk_steps = (length * steps_per_update * len(self.runs) if counted is None
@@ -355,6 +402,7 @@ class Trainer:
                 update += length
                 chunk_index = update // self.chunk
                 final = update >= self.num_updates
+                checkpoint_now = final or chunk_index % checkpoint_chunks == 0
                 for i, run in enumerate(self.runs):
                     seed_metrics = ({k: v[i] for k, v in metrics.items()} if self.batched
                                     else metrics)
@@ -375,14 +423,31 @@ class Trainer:
                     if final or chunk_index % image_chunks == 0:
                         self._save_tasks(seed_levels, run, update)
                     run.write(rows)
-                    if final or chunk_index % checkpoint_chunks == 0:
+                    if checkpoint_now or stop.signal_name:
                         save_checkpoint(run.run_dir / CHECKPOINT_NAME, self.seed_state(i), update,
                                         config_lib.to_dict(run.config))
                 bar.advance(length * steps_per_update * len(self.runs), sps)
-        for run in self.runs:
-            run.close()
+                if stop.signal_name and not final:
+                    self.start_update = update
+                    raise RunInterrupted(stop.signal_name, stop.signal_number, update,
+                                         self.num_updates, self.run_dir)
         self.start_update = update
         return last_eval[0]
+
+    def _stop_nonfinite(self, finite: np.ndarray, metrics: dict, update: int, length: int):
+        """Stops the run at a chunk whose state is not finite, naming the update(s), the first
+        non-finite quantity of the state and the non-finite losses and gradient norms; the
+        chunk's rows and state are dropped, so the run's files end at the last good chunk."""
+        seed_index, leaf = ((np.argwhere(~finite)[0]) if self.batched
+                            else (None, int(np.argmin(finite))))
+        where = f"update {update + 1}" if length == 1 else f"updates {update + 1}-{update + length}"
+        seed = "" if seed_index is None else f" (seed {self.seeds[seed_index]})"
+        bad = [k for k, v in metrics.items()
+               if ("loss" in k or "grad_norm" in k) and np.isinf(np.asarray(v)).any()]
+        extra = f"; infinite metrics: {', '.join(bad[:3])}" if bad else ""
+        raise NonFiniteError(f"{where}{seed}: {self._state_paths[leaf]} is not finite{extra}. "
+                             f"The run stopped with its last good checkpoint in {self.run_dir} "
+                             f"(--allow-nonfinite trains on)")
 
     @property
     def steps_taken(self) -> int:
@@ -400,9 +465,12 @@ class Trainer:
         return None if steps is None else np.asarray(steps)
 
     def _compile(self, length: int):
-        """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it)."""
+        """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it),
+        returning (state, metrics, tasks, whether each float array of the state is finite)."""
         if length not in self._compiled:
-            chunk = functools.partial(self.curriculum.run, num_updates=length)
+            def chunk(state):
+                state, metrics, tasks = self.curriculum.run(state, num_updates=length)
+                return state, metrics, tasks, finite_leaves(state)
             if self.batched:
                 chunk = jax.vmap(chunk)
             self._compiled[length] = jax.jit(chunk).lower(self.state).compile()
@@ -500,6 +568,69 @@ class Trainer:
                 frames = [render_state(jax.device_get(s)) for s in states]
                 paths.append(save_gif(frames, run.run_dir / "images" / f"final_{name}.gif"))
         return paths
+
+
+class NonFiniteError(ValueError):
+    """A chunk left a NaN or an infinity in the training state; the message names where."""
+
+
+class RunInterrupted(Exception):
+    """The run stopped at a chunk's end on SIGINT or SIGTERM, with a checkpoint written."""
+
+    def __init__(self, signal_name: str, signal_number: int, update: int, num_updates: int,
+                 run_dir: Path):
+        super().__init__(f"stopped by {signal_name} after update {update} of {num_updates}, "
+                         f"with a checkpoint in {run_dir}")
+        self.signal_number, self.update = signal_number, update
+
+
+def _is_float(x) -> bool:
+    return jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating)
+
+
+def finite_leaves(state) -> jax.Array:
+    """Whether each floating-point array of ``state`` is finite, (n_float_leaves,) bool: one
+    reduction per array inside the compiled chunk, read back with the metrics."""
+    leaves = [x for x in jax.tree_util.tree_leaves(state) if _is_float(x)]
+    return jnp.stack([jnp.isfinite(x).all() for x in leaves])
+
+
+def _float_leaf_paths(state, batched: bool) -> list[str]:
+    """The names of the floating-point arrays of ``state``, in ``finite_leaves``' order
+    (``protagonist.params['params']['lstm']...``)."""
+    flat = jax.tree_util.tree_flatten_with_path(state)[0]
+    return [jax.tree_util.keystr(path).lstrip(".") for path, x in flat if _is_float(x)]
+
+
+class _StopOnSignal:
+    """While enabled (and on the main thread, the only one Python delivers signals to), SIGINT
+    and SIGTERM ask the training loop to stop at the end of the current chunk, after writing a
+    checkpoint. The first signal is answered with a message and restores the default handlers,
+    so a second one stops the process at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool):
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.signal_name: str | None = None
+        self.signal_number = 0
+        self._previous: dict = {}
+
+    def _handle(self, number, frame) -> None:
+        self.signal_name, self.signal_number = signal.Signals(number).name, number
+        for sig in self.SIGNALS:
+            signal.signal(sig, signal.SIG_DFL)
+        print(f"\nzone: {self.signal_name}: finishing this chunk and writing a checkpoint "
+              f"(a second signal stops at once)", file=sys.stderr, flush=True)
+
+    def __enter__(self) -> "_StopOnSignal":
+        if self.enabled:
+            self._previous = {sig: signal.signal(sig, self._handle) for sig in self.SIGNALS}
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
 
 
 class _Progress:

@@ -1,0 +1,360 @@
+"""Nothing a user does loses a run: one writer per folder, two checkpoints, the non-finite guard,
+graceful interruption, and failed writes (issue 11). Real processes, real signals and, where
+this machine lets the test mount one, a real full or read-only filesystem."""
+
+import errno
+import json
+import os
+import re
+import shlex
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from test_training import TINY, reference_run, without_timing, zone  # noqa: F401 (a fixture)
+from zone.run import files
+from zone.run.config import from_dict
+from zone.run.files import (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, MetricsLog,
+                            read_checkpoint_header)
+from zone.run.lock import LOCK_NAME, FolderLock, FolderInUseError, read_holder
+from zone.run.train import NonFiniteError, Trainer, _StopOnSignal
+
+TINY_UPDATES = 200
+
+
+def start_training(run_dir: Path, *extra: str) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "zone.cli", "train", *TINY, "--run-dir",
+                             str(run_dir), *extra],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_rows(proc: subprocess.Popen, run_dir: Path, rows: int, timeout: float = 180):
+    """Waits until the run has logged ``rows`` rows and checkpointed, while it still runs."""
+    log, deadline = MetricsLog(run_dir / "metrics.jsonl"), time.time() + timeout
+    while time.time() < deadline and proc.poll() is None:
+        if (run_dir / CHECKPOINT_NAME).exists() and log.path.exists() and \
+                len(log.path.read_text().splitlines()) >= rows:
+            return
+        time.sleep(0.005)
+    raise AssertionError(f"the run ended (or stalled) before {rows} rows: "
+                         f"{proc.poll()} {proc.stderr.read() if proc.poll() is not None else ''}")
+
+
+def one_line(stderr: str) -> str:
+    lines = [line for line in stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, stderr
+    return lines[0]
+
+
+def tiny_config():
+    import tyro
+
+    import zone.cli as cli
+    return tyro.cli(cli.Train, args=TINY).config
+
+
+# -- one writer per folder --------------------------------------------------------------------
+
+def test_a_second_writer_is_refused_and_a_dead_writers_lock_taken_over(reference_run, tmp_path):
+    run_dir = tmp_path / "run"
+    long_run = ["--total-steps", str(4 * 16 * 100_000)]  # outlives the second process's start
+    first = start_training(run_dir, *long_run)
+    wait_for_rows(first, run_dir, 10)
+    holder = read_holder(run_dir / LOCK_NAME)
+    assert holder["pid"] == first.pid and holder["what"] == "zone train"
+
+    # The issue's case: a second `zone train --resume` on the same directory while the first
+    # runs. It used to interleave its rows with the first's; now it stops at once.
+    second = zone("train", *TINY, *long_run, "--resume", "--run-dir", str(run_dir))
+    line = one_line(second.stderr)
+    assert second.returncode == 2 and f"PID {first.pid}" in line and "in use" in line
+    evaluation = zone("eval", str(run_dir))
+    assert evaluation.returncode == 2 and f"PID {first.pid}" in one_line(evaluation.stderr)
+    assert first.poll() is None, "the first run must still be running for the checks above"
+
+    first.kill()
+    first.wait()
+    assert read_holder(run_dir / LOCK_NAME)["pid"] == first.pid  # left behind by SIGKILL
+    rows = MetricsLog(run_dir / "metrics.jsonl").read()
+    assert len(rows) >= TINY_UPDATES, "killed too early to compare with the reference"
+    # Its rows are one run's (a second writer would have interleaved its own).
+    assert without_timing(rows[:TINY_UPDATES]) == \
+        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
+    # A writer that finds the dead one's lock takes it over (here a resume with nothing left
+    # to train: the run is cut to its first 200 updates' length).
+    resumed = zone("train", "--resume", "--total-steps", str(4 * 16 * TINY_UPDATES), "--run-dir",
+                   str(run_dir), "--no-progress", "--no-gifs")
+    assert resumed.returncode == 0, resumed.stderr
+    assert "taking over" in resumed.stderr and f"PID {first.pid}" in resumed.stderr
+    assert read_holder(run_dir / LOCK_NAME) == {}  # released cleanly at the end
+
+
+def test_a_sweep_folder_has_one_driver(tmp_path):
+    out = tmp_path / "sweep"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", textwrap.dedent(f"""
+            import sys, time
+            from zone.run.lock import FolderLock
+            lock = FolderLock({str(out)!r}, "zone sweep").acquire()
+            print("held", flush=True)
+            time.sleep(120)
+        """)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        spec = tmp_path / "spec.toml"
+        spec.write_text('preset = "cpu"\nseeds = "0:1"\ncells = [{algo = "dr"}]\n')
+        result = zone("sweep", str(spec), "--out", str(out), "--no-progress")
+        line = one_line(result.stderr)
+        assert result.returncode == 2 and f"PID {holder.pid}" in line and "zone sweep" in line
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_the_lock_within_one_process(tmp_path):
+    with FolderLock(tmp_path, "zone train"):
+        with pytest.raises(FolderInUseError, match=f"PID {os.getpid()}"):
+            FolderLock(tmp_path, "zone eval").acquire()
+    with FolderLock(tmp_path, "zone eval") as again:  # released: free again
+        assert again.held
+
+
+# -- two checkpoints --------------------------------------------------------------------------
+
+def test_a_damaged_latest_checkpoint_falls_back_to_the_previous(reference_run, tmp_path):
+    run_dir = tmp_path / "run"
+    half = zone("train", *TINY, "--total-steps", str(4 * 16 * 100), "--run-dir", str(run_dir))
+    assert half.returncode == 0, half.stderr
+    latest, previous = run_dir / CHECKPOINT_NAME, run_dir / PREVIOUS_CHECKPOINT_NAME
+    assert read_checkpoint_header(latest)[0]["update"] == 100
+    assert read_checkpoint_header(previous)[0]["update"] == 98
+    damaged = bytearray(latest.read_bytes())
+    damaged[-7] ^= 0x10
+    latest.write_bytes(bytes(damaged))
+
+    resumed = zone("train", "--resume", "--total-steps", str(4 * 16 * TINY_UPDATES),
+                   "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
+    assert resumed.returncode == 0, resumed.stderr
+    warning = one_line(resumed.stderr)
+    assert "checksum" in warning and PREVIOUS_CHECKPOINT_NAME in warning
+    assert (run_dir / files.DAMAGED_CHECKPOINT_NAME).exists()
+    assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
+        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
+
+
+def test_a_save_that_died_between_its_renames_resumes_from_the_previous(reference_run, tmp_path):
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    for name in ("config.json", "metrics.jsonl"):
+        (run_dir / name).write_bytes((reference_run / name).read_bytes())
+    (run_dir / PREVIOUS_CHECKPOINT_NAME).write_bytes((reference_run / CHECKPOINT_NAME).read_bytes())
+    config = from_dict(json.loads((reference_run / "config.json").read_text()))
+    trainer = Trainer(config, run_dir, resume=True, progress=False)
+    assert trainer.start_update == TINY_UPDATES
+    trainer.close()
+
+
+# -- the non-finite guard ---------------------------------------------------------------------
+
+class NaNFrom:
+    """A curriculum whose protagonist's parameters turn NaN from update ``at`` on (the
+    injected fault)."""
+
+    def __init__(self, curriculum, at: int):
+        self.curriculum, self.at = curriculum, at
+
+    def __getattr__(self, name):
+        return getattr(self.curriculum, name)
+
+    def run(self, state, num_updates):
+        state, metrics, tasks = self.curriculum.run(state, num_updates)
+        poison = state.update >= self.at
+        params = jax.tree_util.tree_map(lambda x: jnp.where(poison, jnp.nan, x),
+                                        state.students.params)
+        return state.replace(students=state.students.replace(params=params)), metrics, tasks
+
+
+@pytest.mark.parametrize("allow", [False, True])
+def test_a_nan_stops_the_run_keeping_the_last_good_checkpoint(tmp_path, allow):
+    config = tiny_config()
+    trainer = Trainer(config, tmp_path, progress=False, allow_nonfinite=allow)
+    trainer.curriculum = NaNFrom(trainer.curriculum, at=7)
+    if allow:
+        trainer.run()
+        assert MetricsLog(tmp_path / "metrics.jsonl").read()[-1]["update"] == TINY_UPDATES
+        return
+    with pytest.raises(NonFiniteError) as stopped:
+        trainer.run()
+    message = str(stopped.value)
+    # Chunks of 2 updates: the NaN appears in update 7, which the chunk of updates 7-8 holds.
+    assert message.startswith("updates 7-8: students.params") and "not finite" in message
+    assert "\n" not in message
+    rows = MetricsLog(tmp_path / "metrics.jsonl").read()
+    assert rows[-1]["update"] == 6
+    header, _ = read_checkpoint_header(tmp_path / CHECKPOINT_NAME)
+    assert header["update"] == 6
+    restored = Trainer(config, tmp_path, resume=True, progress=False)
+    assert restored.start_update == 6
+    assert all(np.isfinite(x).all() for x in jax.tree_util.tree_leaves(restored.state.students))
+    restored.close()
+
+
+def test_a_real_divergence_is_caught_through_the_command_line(tmp_path):
+    # No injection: Adam's steps of about the learning rate, 1e38, overflow float32 within a
+    # few updates.
+    result = zone("train", *TINY, "--ppo.learning-rate", "1e38", "--run-dir", str(tmp_path / "r"))
+    line = one_line(result.stderr)
+    assert result.returncode == 2 and re.match(r"zone: updates? \d+", line) and "not finite" in line
+    allowed = zone("train", *TINY, "--ppo.learning-rate", "1e38", "--allow-nonfinite",
+                   "--total-steps", str(4 * 16 * 20), "--run-dir", str(tmp_path / "a"))
+    assert allowed.returncode == 0, allowed.stderr
+
+
+# -- graceful interruption --------------------------------------------------------------------
+
+def test_sigterm_checkpoints_and_the_printed_command_resumes(reference_run, tmp_path):
+    run_dir = tmp_path / "run"
+    proc = start_training(run_dir, "--seed", "0")
+    wait_for_rows(proc, run_dir, 15)
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, stderr
+    stopped = re.search(r"stopped by SIGTERM after update (\d+) of 200.*Continue with: (.*)$",
+                        stderr, re.M)
+    assert stopped, stderr
+    update = int(stopped.group(1))
+    assert update < TINY_UPDATES
+    assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] == update
+    assert MetricsLog(run_dir / "metrics.jsonl").read()[-1]["update"] == update
+
+    command = shlex.split(stopped.group(2))
+    assert command[:2] == ["zone", "train"] and command[-1] == "--resume"
+    resumed = zone(*command[1:])
+    assert resumed.returncode == 0, resumed.stderr
+    assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
+        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
+
+
+def test_a_second_signal_stops_at_once():
+    program = textwrap.dedent("""
+        import os, signal, sys, time
+        from zone.run.train import _StopOnSignal
+        with _StopOnSignal(True) as stop:
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.2)
+            print(stop.signal_name, flush=True)
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+            print("still running", flush=True)
+    """)
+    done = subprocess.run([sys.executable, "-c", program], capture_output=True, text=True,
+                          timeout=60)
+    assert done.stdout.splitlines() == ["SIGINT"]
+    assert done.returncode == -signal.SIGTERM
+    assert "a second signal stops at once" in done.stderr
+
+
+def test_signal_handlers_are_restored():
+    before = signal.getsignal(signal.SIGTERM)
+    with _StopOnSignal(True):
+        assert signal.getsignal(signal.SIGTERM) != before
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
+# -- failed writes ----------------------------------------------------------------------------
+
+def failing_fsync(code: int, word: str):
+    """An os.fsync that fails with ``code`` for the files whose names hold ``word``, as a full,
+    forbidden or read-only disk makes a write fail."""
+    real = os.fsync
+
+    def fsync(fd):
+        if word in Path(os.readlink(f"/proc/self/fd/{fd}")).name:
+            raise OSError(code, os.strerror(code))
+        return real(fd)
+    return fsync
+
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EACCES, errno.EROFS])
+def test_a_failed_checkpoint_write_stops_in_one_line_keeping_the_previous(tmp_path, monkeypatch,
+                                                                          capsys, code):
+    import zone.cli as cli
+
+    run_dir = tmp_path / "run"
+    half = ["--total-steps", str(4 * 16 * 10)]
+    assert cli.main(["train", *TINY, *half, "--run-dir", str(run_dir)]) == 0
+    before = (run_dir / CHECKPOINT_NAME).read_bytes()
+    capsys.readouterr()
+    monkeypatch.setattr(files.os, "fsync", failing_fsync(code, "checkpoint"))
+    status = cli.main(["train", *TINY, "--total-steps", str(4 * 16 * 20), "--resume",
+                       "--run-dir", str(run_dir)])
+    line = one_line(capsys.readouterr().err)
+    assert status == 2 and str(run_dir / CHECKPOINT_NAME) in line
+    assert os.strerror(code) in line and errno.errorcode[code] in line
+    assert (run_dir / CHECKPOINT_NAME).read_bytes() == before  # the last good one, intact
+    assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] == 10
+    assert not list(run_dir.glob(".*.tmp"))
+
+
+def test_a_failed_metrics_write_stops_in_one_line(tmp_path, monkeypatch, capsys):
+    import zone.cli as cli
+
+    real_open = open
+
+    def open_(path, mode="r", *args, **kwargs):
+        if Path(path).name == "metrics.jsonl" and "a" in mode:
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
+        return real_open(path, mode, *args, **kwargs)
+
+    monkeypatch.setattr(files, "open", open_, raising=False)
+    status = cli.main(["train", *TINY, "--run-dir", str(tmp_path / "run")])
+    line = one_line(capsys.readouterr().err)
+    assert status == 2 and "metrics.jsonl" in line and "EACCES" in line
+
+
+@pytest.fixture
+def small_filesystem(tmp_path):
+    """A 16 MB tmpfs at tmp_path/fs, where this machine lets the test mount one."""
+    where = tmp_path / "fs"
+    where.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(where)],
+                             capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (the injected-error tests cover the same paths)")
+    yield where
+    subprocess.run(["umount", "-l", str(where)], capture_output=True)
+
+
+def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(reference_run, small_filesystem):
+    # (A read-only remount is refused while the run holds files open, so EROFS is injected
+    # above instead.)
+    run_dir = small_filesystem / "run"
+    proc = start_training(run_dir)
+    wait_for_rows(proc, run_dir, 10)
+    filler = small_filesystem / "filler"
+    with open(filler, "wb") as f:
+        try:
+            while True:
+                f.write(b"\0" * (1 << 16))
+                f.flush()
+        except OSError:
+            pass
+    _, stderr = proc.communicate(timeout=120)
+    line = one_line(stderr)
+    assert proc.returncode == 2, stderr
+    assert "ENOSPC" in line and str(run_dir) in line
+    # The checkpoint left behind checks out, and the run resumes once there is room again.
+    filler.unlink()
+    assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] >= 2
+    resumed = zone("train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
+    assert resumed.returncode == 0, resumed.stderr
+    assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
+        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
