@@ -7,7 +7,6 @@ import math
 import typing
 
 import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
 
 import zone.cli as cli
 from zone.run import validate
@@ -54,10 +53,6 @@ def bad_values(path: str, kind) -> dict[str, list]:
     return cases
 
 
-CLI_CASES = [(path, kind, value) for path, kind in FIELDS
-             for kind_of_mistake, values in bad_values(path, kind).items() for value in values]
-
-
 def test_every_numeric_field_declares_its_range():
     numeric = [path for path, kind in FIELDS if base_type(kind)[0] in (int, float)]
     assert len(numeric) > 100
@@ -98,24 +93,12 @@ def assert_refused_in_one_line(capsys, path, kind, value, args):
             path.split(".")[-1].replace("_", "-") in lines[0], (path, value, lines[0])
 
 
-def as_arguments(path, kind, value) -> list[str]:
-    return [flag(path), value]
-
-
 @pytest.mark.parametrize("path,kind", FIELDS, ids=[p for p, _ in FIELDS])
-def test_each_field_out_of_range_on_the_command_line(path, kind, capsys, no_training):
-    """Every field once, with its first bad value (out of range where it has one)."""
-    cases = bad_values(path, kind)
-    value = (cases.get("out of range") or cases.get("wrong type") or cases["empty"])[0]
-    assert_refused_in_one_line(capsys, path, kind, value, as_arguments(path, kind, value))
-
-
-@settings(max_examples=200, deadline=None,
-          suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(case=st.sampled_from(CLI_CASES))
-def test_any_bad_value_on_the_command_line(case, capsys, no_training):
-    path, kind, value = case
-    assert_refused_in_one_line(capsys, path, kind, value, as_arguments(path, kind, value))
+def test_every_bad_value_of_each_field_on_the_command_line(path, kind, capsys, no_training):
+    """Each field with each of its bad values: out of range, of the wrong type, empty."""
+    for values in bad_values(path, kind).values():
+        for value in values:
+            assert_refused_in_one_line(capsys, path, kind, value, [flag(path), value])
 
 
 def spec_values(path, kind) -> list:

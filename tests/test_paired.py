@@ -412,7 +412,7 @@ def test_zone_choices_that_do_not_apply_are_refused(algo, zone):
 
 
 def test_unknown_algo_is_refused():
-    with pytest.raises(ValueError, match="expected one of dr, paired, grad-only"):
+    with pytest.raises(ValueError, match="--algo must be one of dr, paired, grad-only"):
         TrainConfig(algo="goal-gan")
 
 

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from test_training import TINY, reference_run, without_timing, zone  # noqa: F401 (a fixture)
+from test_training import TINY, reference_run, without_timing  # noqa: F401 (a fixture)
 from zone.run import files
 from zone.run.config import from_dict
 from zone.run.files import (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, MetricsLog,
@@ -48,6 +48,16 @@ def wait_for_rows(proc: subprocess.Popen, run_dir: Path, rows: int, timeout: flo
                          f"{proc.poll()} {proc.stderr.read() if proc.poll() is not None else ''}")
 
 
+def in_process(capsys, *args: str) -> tuple[int, str]:
+    """``zone ARGS`` run in this process (its JAX programs come from the compilation cache):
+    (exit status, stderr)."""
+    import zone.cli as cli
+
+    capsys.readouterr()
+    status = cli.main(list(args))
+    return status, capsys.readouterr().err
+
+
 def one_line(stderr: str) -> str:
     lines = [line for line in stderr.splitlines() if line.strip()]
     assert len(lines) == 1, stderr
@@ -63,7 +73,8 @@ def tiny_config():
 
 # -- one writer per folder --------------------------------------------------------------------
 
-def test_a_second_writer_is_refused_and_a_dead_writers_lock_taken_over(reference_run, tmp_path):
+def test_a_second_writer_is_refused_and_a_dead_writers_lock_taken_over(reference_run, tmp_path,
+                                                                       capsys):
     run_dir = tmp_path / "run"
     long_run = ["--total-steps", str(4 * 16 * 100_000)]  # outlives the second process's start
     first = start_training(run_dir, *long_run)
@@ -73,31 +84,34 @@ def test_a_second_writer_is_refused_and_a_dead_writers_lock_taken_over(reference
 
     # The issue's case: a second `zone train --resume` on the same directory while the first
     # runs. It used to interleave its rows with the first's; now it stops at once.
-    second = zone("train", *TINY, *long_run, "--resume", "--run-dir", str(run_dir))
-    line = one_line(second.stderr)
-    assert second.returncode == 2 and f"PID {first.pid}" in line and "in use" in line
-    evaluation = zone("eval", str(run_dir))
-    assert evaluation.returncode == 2 and f"PID {first.pid}" in one_line(evaluation.stderr)
+    # (This test's own process is the second writer.)
+    status, stderr = in_process(capsys, "train", *TINY, *long_run, "--resume", "--run-dir",
+                                str(run_dir))
+    line = one_line(stderr)
+    assert status == 2 and f"PID {first.pid}" in line and "in use" in line
+    status, stderr = in_process(capsys, "eval", str(run_dir))
+    assert status == 2 and f"PID {first.pid}" in one_line(stderr)
     assert first.poll() is None, "the first run must still be running for the checks above"
 
+    wait_for_rows(first, run_dir, TINY_UPDATES)  # enough to compare with the reference
     first.kill()
     first.wait()
     assert read_holder(run_dir / LOCK_NAME)["pid"] == first.pid  # left behind by SIGKILL
     rows = MetricsLog(run_dir / "metrics.jsonl").read()
-    assert len(rows) >= TINY_UPDATES, "killed too early to compare with the reference"
     # Its rows are one run's (a second writer would have interleaved its own).
     assert without_timing(rows[:TINY_UPDATES]) == \
         without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
     # A writer that finds the dead one's lock takes it over (here a resume with nothing left
     # to train: the run is cut to its first 200 updates' length).
-    resumed = zone("train", "--resume", "--total-steps", str(4 * 16 * TINY_UPDATES), "--run-dir",
-                   str(run_dir), "--no-progress", "--no-gifs")
-    assert resumed.returncode == 0, resumed.stderr
-    assert "taking over" in resumed.stderr and f"PID {first.pid}" in resumed.stderr
+    status, stderr = in_process(capsys, "train", "--resume", "--total-steps",
+                                str(4 * 16 * TINY_UPDATES), "--run-dir", str(run_dir),
+                                "--no-progress", "--no-gifs")
+    assert status == 0, stderr
+    assert "taking over" in stderr and f"PID {first.pid}" in stderr
     assert read_holder(run_dir / LOCK_NAME) == {}  # released cleanly at the end
 
 
-def test_a_sweep_folder_has_one_driver(tmp_path):
+def test_a_sweep_folder_has_one_driver(tmp_path, capsys):
     out = tmp_path / "sweep"
     holder = subprocess.Popen(
         [sys.executable, "-c", textwrap.dedent(f"""
@@ -111,9 +125,9 @@ def test_a_sweep_folder_has_one_driver(tmp_path):
         assert holder.stdout.readline().strip() == "held"
         spec = tmp_path / "spec.toml"
         spec.write_text('preset = "cpu"\nseeds = "0:1"\ncells = [{algo = "dr"}]\n')
-        result = zone("sweep", str(spec), "--out", str(out), "--no-progress")
-        line = one_line(result.stderr)
-        assert result.returncode == 2 and f"PID {holder.pid}" in line and "zone sweep" in line
+        status, stderr = in_process(capsys, "sweep", str(spec), "--out", str(out), "--no-progress")
+        line = one_line(stderr)
+        assert status == 2 and f"PID {holder.pid}" in line and "zone sweep" in line
     finally:
         holder.kill()
         holder.wait()
@@ -129,10 +143,11 @@ def test_the_lock_within_one_process(tmp_path):
 
 # -- two checkpoints --------------------------------------------------------------------------
 
-def test_a_damaged_latest_checkpoint_falls_back_to_the_previous(reference_run, tmp_path):
+def test_a_damaged_latest_checkpoint_falls_back_to_the_previous(reference_run, tmp_path, capsys):
     run_dir = tmp_path / "run"
-    half = zone("train", *TINY, "--total-steps", str(4 * 16 * 100), "--run-dir", str(run_dir))
-    assert half.returncode == 0, half.stderr
+    status, stderr = in_process(capsys, "train", *TINY, "--total-steps", str(4 * 16 * 100),
+                                "--run-dir", str(run_dir))
+    assert status == 0, stderr
     latest, previous = run_dir / CHECKPOINT_NAME, run_dir / PREVIOUS_CHECKPOINT_NAME
     assert read_checkpoint_header(latest)[0]["update"] == 100
     assert read_checkpoint_header(previous)[0]["update"] == 98
@@ -140,10 +155,11 @@ def test_a_damaged_latest_checkpoint_falls_back_to_the_previous(reference_run, t
     damaged[-7] ^= 0x10
     latest.write_bytes(bytes(damaged))
 
-    resumed = zone("train", "--resume", "--total-steps", str(4 * 16 * TINY_UPDATES),
-                   "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
-    assert resumed.returncode == 0, resumed.stderr
-    warning = one_line(resumed.stderr)
+    status, stderr = in_process(capsys, "train", "--resume", "--total-steps",
+                                str(4 * 16 * TINY_UPDATES), "--run-dir", str(run_dir),
+                                "--no-progress", "--no-gifs")
+    assert status == 0, stderr
+    warning = one_line(stderr)
     assert "checksum" in warning and PREVIOUS_CHECKPOINT_NAME in warning
     assert (run_dir / files.DAMAGED_CHECKPOINT_NAME).exists()
     assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
@@ -207,20 +223,18 @@ def test_a_nan_stops_the_run_keeping_the_last_good_checkpoint(tmp_path, allow):
     restored.close()
 
 
-def test_a_real_divergence_is_caught_through_the_command_line(tmp_path):
+def test_a_real_divergence_is_caught_through_the_command_line(tmp_path, capsys):
     # No injection: Adam's steps of about the learning rate, 1e38, overflow float32 within a
     # few updates.
-    result = zone("train", *TINY, "--ppo.learning-rate", "1e38", "--run-dir", str(tmp_path / "r"))
-    line = one_line(result.stderr)
-    assert result.returncode == 2 and re.match(r"zone: updates? \d+", line) and "not finite" in line
-    allowed = zone("train", *TINY, "--ppo.learning-rate", "1e38", "--allow-nonfinite",
-                   "--total-steps", str(4 * 16 * 20), "--run-dir", str(tmp_path / "a"))
-    assert allowed.returncode == 0, allowed.stderr
+    status, stderr = in_process(capsys, "train", *TINY, "--ppo.learning-rate", "1e38",
+                                "--run-dir", str(tmp_path / "r"))
+    line = one_line(stderr)
+    assert status == 2 and re.match(r"zone: updates? \d+", line) and "not finite" in line
 
 
 # -- graceful interruption --------------------------------------------------------------------
 
-def test_sigterm_checkpoints_and_the_printed_command_resumes(reference_run, tmp_path):
+def test_sigterm_checkpoints_and_the_printed_command_resumes(reference_run, tmp_path, capsys):
     run_dir = tmp_path / "run"
     proc = start_training(run_dir, "--seed", "0")
     wait_for_rows(proc, run_dir, 15)
@@ -237,8 +251,8 @@ def test_sigterm_checkpoints_and_the_printed_command_resumes(reference_run, tmp_
 
     command = shlex.split(stopped.group(2))
     assert command[:2] == ["zone", "train"] and command[-1] == "--resume"
-    resumed = zone(*command[1:])
-    assert resumed.returncode == 0, resumed.stderr
+    status, stderr = in_process(capsys, *command[1:])
+    assert status == 0, stderr
     assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
         without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
 
@@ -283,30 +297,31 @@ def failing_fsync(code: int, word: str):
     return fsync
 
 
-@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EACCES, errno.EROFS])
 def test_a_failed_checkpoint_write_stops_in_one_line_keeping_the_previous(tmp_path, monkeypatch,
-                                                                          capsys, code):
-    import zone.cli as cli
+                                                                          capsys):
+    import shutil
 
-    run_dir = tmp_path / "run"
-    half = ["--total-steps", str(4 * 16 * 10)]
-    assert cli.main(["train", *TINY, *half, "--run-dir", str(run_dir)]) == 0
-    before = (run_dir / CHECKPOINT_NAME).read_bytes()
-    capsys.readouterr()
-    monkeypatch.setattr(files.os, "fsync", failing_fsync(code, "checkpoint"))
-    status = cli.main(["train", *TINY, "--total-steps", str(4 * 16 * 20), "--resume",
-                       "--run-dir", str(run_dir)])
-    line = one_line(capsys.readouterr().err)
-    assert status == 2 and str(run_dir / CHECKPOINT_NAME) in line
-    assert os.strerror(code) in line and errno.errorcode[code] in line
-    assert (run_dir / CHECKPOINT_NAME).read_bytes() == before  # the last good one, intact
-    assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] == 10
-    assert not list(run_dir.glob(".*.tmp"))
+    trained = tmp_path / "trained"
+    status, stderr = in_process(capsys, "train", *TINY, "--total-steps", str(4 * 16 * 10),
+                                "--run-dir", str(trained))
+    assert status == 0, stderr
+    for code in (errno.ENOSPC, errno.EACCES, errno.EROFS):
+        run_dir = tmp_path / errno.errorcode[code]
+        shutil.copytree(trained, run_dir)
+        before = (run_dir / CHECKPOINT_NAME).read_bytes()
+        with monkeypatch.context() as patched:
+            patched.setattr(files.os, "fsync", failing_fsync(code, "checkpoint"))
+            status, stderr = in_process(capsys, "train", *TINY, "--total-steps",
+                                        str(4 * 16 * 20), "--resume", "--run-dir", str(run_dir))
+        line = one_line(stderr)
+        assert status == 2 and str(run_dir / CHECKPOINT_NAME) in line
+        assert os.strerror(code) in line and errno.errorcode[code] in line
+        assert (run_dir / CHECKPOINT_NAME).read_bytes() == before  # the last good one, intact
+        assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] == 10
+        assert not list(run_dir.glob(".*.tmp"))
 
 
 def test_a_failed_metrics_write_stops_in_one_line(tmp_path, monkeypatch, capsys):
-    import zone.cli as cli
-
     real_open = open
 
     def open_(path, mode="r", *args, **kwargs):
@@ -315,8 +330,8 @@ def test_a_failed_metrics_write_stops_in_one_line(tmp_path, monkeypatch, capsys)
         return real_open(path, mode, *args, **kwargs)
 
     monkeypatch.setattr(files, "open", open_, raising=False)
-    status = cli.main(["train", *TINY, "--run-dir", str(tmp_path / "run")])
-    line = one_line(capsys.readouterr().err)
+    status, stderr = in_process(capsys, "train", *TINY, "--run-dir", str(tmp_path / "run"))
+    line = one_line(stderr)
     assert status == 2 and "metrics.jsonl" in line and "EACCES" in line
 
 
@@ -333,7 +348,8 @@ def small_filesystem(tmp_path):
     subprocess.run(["umount", "-l", str(where)], capture_output=True)
 
 
-def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(reference_run, small_filesystem):
+def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(reference_run, small_filesystem,
+                                                            capsys):
     # (A read-only remount is refused while the run holds files open, so EROFS is injected
     # above instead.)
     run_dir = small_filesystem / "run"
@@ -354,7 +370,8 @@ def test_a_real_full_disk_stops_cleanly_and_the_run_resumes(reference_run, small
     # The checkpoint left behind checks out, and the run resumes once there is room again.
     filler.unlink()
     assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] >= 2
-    resumed = zone("train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
-    assert resumed.returncode == 0, resumed.stderr
+    status, stderr = in_process(capsys, "train", "--resume", "--run-dir", str(run_dir),
+                                "--no-progress", "--no-gifs")
+    assert status == 0, stderr
     assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
         without_timing(MetricsLog(reference_run / "metrics.jsonl").read())

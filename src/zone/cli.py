@@ -200,14 +200,18 @@ def _evaluate_run(args: Eval) -> int:
     import jax
     from zone.evaluate import evaluate, print_eval_table
     from zone.run import config as config_lib
-    from zone.run.files import CHECKPOINT_NAME, CONFIG_NAME, load_checkpoint, write_atomic
+    from zone.run.files import (CONFIG_NAME, CheckpointError, load_latest_checkpoint,
+                                write_atomic)
     from zone.run.train import build_curriculum
 
     config = config_lib.load(args.run_dir / CONFIG_NAME)
     curriculum = build_curriculum(config)
-    state, update = load_checkpoint(args.run_dir / CHECKPOINT_NAME,
+    loaded = load_latest_checkpoint(args.run_dir,
                                     jax.jit(curriculum.init)(jax.random.PRNGKey(config.seed)),
                                     config_lib.to_dict(config))
+    if loaded is None:
+        raise CheckpointError(f"{args.run_dir} has no checkpoint yet")
+    state, update = loaded
     greedy = config.eval.greedy if args.greedy is None else args.greedy
     key = jax.random.PRNGKey(args.seed)
     if config.is_goal_world:

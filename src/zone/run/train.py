@@ -14,7 +14,6 @@ SIGINT or SIGTERM answered by a checkpoint at the end of the current chunk.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import json
 import math
 import signal
