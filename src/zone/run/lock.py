@@ -17,6 +17,7 @@ import os
 import socket
 import sys
 import time
+import weakref
 from pathlib import Path
 
 LOCK_NAME = ".lock"
@@ -33,11 +34,11 @@ class FolderLock:
     def __init__(self, folder: Path, what: str):
         self.folder, self.what = Path(folder), what
         self.path = self.folder / LOCK_NAME
-        self._fd: int | None = None
+        self._release: weakref.finalize | None = None
 
     @property
     def held(self) -> bool:
-        return self._fd is not None
+        return self._release is not None and self._release.alive
 
     def acquire(self) -> "FolderLock":
         """Takes the lock, or raises FolderInUseError naming the live holder."""
@@ -63,18 +64,14 @@ class FolderLock:
         os.ftruncate(fd, 0)
         os.pwrite(fd, json.dumps(holder).encode(), 0)
         os.fsync(fd)
-        self._fd = fd
+        # Released by ``release``, or when the lock is garbage-collected or the interpreter exits.
+        self._release = weakref.finalize(self, _let_go, fd)
         return self
 
     def release(self) -> None:
         """Empties the lock file (a clean end) and lets the lock go."""
-        if self._fd is None:
-            return
-        fd, self._fd = self._fd, None
-        try:
-            os.ftruncate(fd, 0)
-        finally:
-            os.close(fd)  # closing the descriptor drops the flock
+        if self._release is not None:
+            self._release()
 
     def __enter__(self) -> "FolderLock":
         return self.acquire()
@@ -82,8 +79,12 @@ class FolderLock:
     def __exit__(self, *exc) -> None:
         self.release()
 
-    def __del__(self):
-        self.release()
+
+def _let_go(fd: int) -> None:
+    try:
+        os.ftruncate(fd, 0)
+    finally:
+        os.close(fd)  # closing the descriptor drops the flock
 
 
 def read_holder(path: Path) -> dict:
