@@ -144,3 +144,16 @@ def test_sizes_that_must_fit_together(capsys, no_training):
         assert cli.main(["train", "--preset", "cpu", *args]) == 2
         err = capsys.readouterr().err
         assert err.count("\n") == 1 and named in err, err
+
+
+@pytest.mark.parametrize("command", [
+    ["eval", "runs/x", "--episodes", "0"], ["eval", "runs/x", "--seed", "-1"],
+    ["eval", "runs/x", "--episodes", "many"], ["levels", "Maze", "--seed", "-3"],
+    ["sweep", "spec.toml", "--retries", "-1"], ["sweep", "spec.toml", "--backend", "slurm"],
+    ["bench", "--updates", "0"], ["bench", "--what", "everything"], ["report"],
+    ["eval", "runs/does-not-exist"],
+], ids=lambda c: " ".join(c))
+def test_the_other_commands_refuse_bad_options_in_one_line(command, capsys):
+    assert cli.main(command) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("zone: "), err

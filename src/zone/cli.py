@@ -17,6 +17,7 @@ import tyro
 
 from zone import enable_compilation_cache
 from zone.run.config import TrainConfig
+from zone.run.validate import at_least
 
 USAGE = """usage: zone {train,eval,levels,sweep,report,bench} [--help] ...
 
@@ -63,6 +64,10 @@ class Eval:
     greedy: Optional[bool] = None
     seed: int = 0
 
+    def __post_init__(self):
+        at_least("--episodes", self.episodes, 1)
+        at_least("--seed", self.seed, 0)
+
 
 @dataclasses.dataclass
 class Levels:
@@ -73,6 +78,9 @@ class Levels:
     png: Optional[Path] = None
     seed: int = 0
     """which sample of a random or procedural family"""
+
+    def __post_init__(self):
+        at_least("--seed", self.seed, 0)
 
 
 @dataclasses.dataclass
@@ -93,6 +101,9 @@ class Sweep:
     dry_run: bool = False
     """list the cells and whether each is finished, and stop"""
 
+    def __post_init__(self):
+        at_least("--retries", self.retries, 0)
+
 
 @dataclasses.dataclass
 class Report:
@@ -100,6 +111,11 @@ class Report:
 
     dirs: tyro.conf.Positional[tuple[Path, ...]]
     out: Annotated[Path, tyro.conf.arg(aliases=("-o",))] = Path("report")
+
+    def __post_init__(self):
+        if not self.dirs:
+            raise ValueError("report needs at least one DIR (a run, a --seeds folder or a "
+                             "sweep folder)")
 
 
 @dataclasses.dataclass
@@ -113,6 +129,9 @@ class Bench:
         "goalgan", "goalgan+reject", "ant")
     updates: int = 3
     """timed training updates (after one warm-up chunk)"""
+
+    def __post_init__(self):
+        at_least("--updates", self.updates, 1)
 
 
 def _train(argv: list[str]) -> int:
@@ -346,7 +365,10 @@ def tyro_error_line(box: str) -> str:
             break
         if text:
             lines.append(text)
-    return " ".join(" ".join(lines).split()) or "could not parse the command line"
+    message = " ".join(" ".join(lines).split())
+    # A check of a whole command's options is reported against its dataclass's name.
+    message = re.sub(r"^Error parsing [A-Z]\w*: ", "", message)
+    return message or "could not parse the command line"
 
 
 def _find_option(argv: list[str], name: str) -> tuple[int, int, str] | None:

@@ -229,6 +229,12 @@ def _check_sizes(config) -> None:
                                       f"{gan.first_goals}", gan.new_goals)
 
 
+def at_least(name: str, value, low: int) -> None:
+    """For the other commands' options: ``value`` (None allowed) is a whole number >= ``low``."""
+    if value is not None and (isinstance(value, bool) or value < low):
+        raise ConfigValueError(f"{name} must be >= {low}, got {value!r}")
+
+
 def _get(config, path: str) -> Any:
     for part in path.split("."):
         config = getattr(config, part)
