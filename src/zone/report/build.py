@@ -451,7 +451,8 @@ def make_figures(groups: list[Group], out: Path) -> dict[str, Path]:
     ax.set_xlabel("wall fraction of the generated levels (batch mean per update)")
     ax.set_ylabel("updates")
     ax.set_title(f"Walls in the first {EARLY_SHARE:.0%} of training")
-    ax.legend(fontsize=7)
+    if ax.get_legend_handles_labels()[0]:  # runs without wall fractions draw no histogram
+        ax.legend(fontsize=7)
     figures["walls"] = _figure_files(fig, out, "walls")
     return figures
 
