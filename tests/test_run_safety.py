@@ -93,21 +93,21 @@ def test_a_second_writer_is_refused_and_a_dead_writers_lock_taken_over(reference
     assert status == 2 and f"PID {first.pid}" in one_line(stderr)
     assert first.poll() is None, "the first run must still be running for the checks above"
 
-    wait_for_rows(first, run_dir, TINY_UPDATES)  # enough to compare with the reference
     first.kill()
     first.wait()
     assert read_holder(run_dir / LOCK_NAME)["pid"] == first.pid  # left behind by SIGKILL
-    rows = MetricsLog(run_dir / "metrics.jsonl").read()
-    # Its rows are one run's (a second writer would have interleaved its own).
-    assert without_timing(rows[:TINY_UPDATES]) == \
-        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
-    # A writer that finds the dead one's lock takes it over (here a resume with nothing left
-    # to train: the run is cut to its first 200 updates' length).
+    # A writer that finds the dead one's lock takes it over; here it resumes the run to the
+    # reference's length.
     status, stderr = in_process(capsys, "train", "--resume", "--total-steps",
                                 str(4 * 16 * TINY_UPDATES), "--run-dir", str(run_dir),
                                 "--no-progress", "--no-gifs")
     assert status == 0, stderr
     assert "taking over" in stderr and f"PID {first.pid}" in stderr
+    # One run's rows (a second writer would have interleaved its own), recomputed past the
+    # checkpoint to exactly the reference's.
+    rows = MetricsLog(run_dir / "metrics.jsonl").read()
+    assert without_timing(rows[:TINY_UPDATES]) == \
+        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
     assert read_holder(run_dir / LOCK_NAME) == {}  # released cleanly at the end
 
 
