@@ -76,12 +76,9 @@ def git_commit() -> str:
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
+    from zone.bench import cpu_model
+
+    cpu = cpu_model()
     commit = git_commit()
     try:
         with open("/proc/meminfo") as f:

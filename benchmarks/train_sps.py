@@ -17,7 +17,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
@@ -26,16 +25,6 @@ from pathlib import Path
 
 WARM_UP_UPDATES = 5
 STEPS_PER_UPDATE = 16 * 256   # the cpu preset: 16 levels x 256 steps
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def train_sps(source: str, algo: str, updates: int) -> float:
@@ -61,6 +50,8 @@ def main() -> None:
                         help="NAME=PATH of a source tree (its src folder); give two or more")
     args = parser.parse_args()
     sources = dict(item.split("=", 1) for item in args.source)
+    from zone.bench import cpu_model
+
     print(f"machine: {cpu_model()}, {os.cpu_count()} cores; {args.updates} updates at cpu, "
           f"median sps after {WARM_UP_UPDATES}")
     results: dict[tuple[str, str], list[float]] = {}

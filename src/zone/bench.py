@@ -58,13 +58,18 @@ PAIRED_BENCHMARKS = {
 }
 
 
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``), or what the platform says."""
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+            return next(line.split(":", 1)[1].strip() for line in f
+                        if line.startswith("model name"))
     except (OSError, StopIteration):
-        pass
+        return platform.processor() or platform.machine()
+
+
+def machine() -> str:
+    cpu = cpu_model()
     return (f"{cpu}, {os.cpu_count()} cores, jax {jax.__version__} on "
             f"{jax.devices()[0].platform}")
 
