@@ -12,7 +12,8 @@ floor that the FLOP count and the measured 2048^3 product rate give.
 import jax
 import jax.numpy as jnp
 
-from zone import ppo, zpd
+from zone import ppo
+from zone.scores import gradient_norms
 from zone.bench import PAIRED_BENCHMARKS, _time, machine, matmul_rate, update_flops
 from zone.curriculum import student_at
 from zone.run.config import TrainConfig, replace_nested
@@ -37,7 +38,7 @@ def main():
     train = jax.jit(lambda students, key: jax.vmap(curriculum._train_student)(
         jax.random.split(key, 2), students, trajectories, ends, jnp.broadcast_to(jnp.arange(k), (2, k))))
     batch = ppo.make_batch(student_at(trajectories, 0), student_at(ends, 0), config.ppo)
-    scores = jax.jit(lambda p: zpd.grad_scores(curriculum._loss, p, batch))
+    grad_norms = jax.jit(lambda p: gradient_norms(curriculum._loss, p, batch))
 
     steps, width = teacher_batch.advantages.size, teacher.net.num_cells * config.paired.net.conv_filters + 60
     x = jax.random.normal(key, (steps, width))
@@ -53,7 +54,7 @@ def main():
         "  input gradient dG @ W^T": _time(jax.jit(lambda g, w: g @ w.T), g, w, repeats=3),
         "students' rollouts (2 x 256 steps, 32 envs)": _time(rollouts, state.students.params, key, repeats=3),
         "students' PPO updates (2 x 5 epochs)": _time(train, state.students, key, repeats=3),
-        "per-task gradient norms (GRAD)": _time(scores, state.protagonist.params, repeats=3),
+        "per-task gradient norms (GRAD)": _time(grad_norms, state.protagonist.params, repeats=3),
     }
     print(f"machine: {machine()}")
     for name, seconds in parts.items():

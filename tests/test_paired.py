@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from zone import zpd
-from zone.curriculum import Curriculum, TaskScores, ZoneSettings, regret, student_at
+from zone.curriculum import Curriculum, TaskScores, ZoneSettings, student_at
+from zone.scores import regret
 from zone.nets import TeacherNetConfig
 from zone.ppo import PPOConfig
 from zone.rollout import EpisodeStats, Trajectory, episode_stats
@@ -140,8 +141,8 @@ class RecordingTeacher:
     def propose(self, key, state, n):
         return self.inner.propose(key, state, n)
 
-    def reward(self, scores):
-        return self.inner.reward(scores)
+    def reward(self, scores, proposal):
+        return self.inner.reward(scores, proposal)
 
     def update(self, key, state, proposal, scores):
         state, metrics = self.inner.update(key, state, proposal, scores)

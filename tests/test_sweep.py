@@ -143,6 +143,19 @@ def test_experiment_specs_name_the_papers_five_variants():
     assert all(c.config.num_levels == 16 and c.config.paired.net.lstm_size == 64 for c in cpu)
 
 
+def test_the_replay_specs_cross_every_replay_teacher_with_every_zone_variant():
+    root = Path(__file__).resolve().parents[1] / "experiments"
+    crossed = [f"{algo}{'' if zone == 'none' else '+' + zone}"
+               for algo in ("plr", "robust-plr", "accel", "sfl")
+               for zone in ("none", "reject", "grad", "reject+grad")]
+    cpu, paper = load_spec(root / "replay-cpu.toml"), load_spec(root / "replay.toml")
+    assert [c.name for c in cpu] == ["dr"] + crossed and [c.name for c in paper] == crossed
+    assert all(c.seeds == (0, 1, 2) and c.config.num_levels == 16 for c in cpu)
+    assert all(c.config.plr.capacity == 4000 and c.seeds == tuple(range(10)) for c in paper)
+    sfl = next(c for c in paper if c.name == "sfl")
+    assert sfl.config.num_levels == 256 and sfl.config.sfl.candidates == 25_000
+
+
 @pytest.fixture
 def ray_cluster(tmp_path, monkeypatch):
     """A local Ray instance, started as a researcher starts a cluster's head (with a token:

@@ -6,7 +6,7 @@ import numpy as np
 import optax
 import pytest
 
-from zone import ppo, rollout, zpd
+from zone import ppo, rollout, scores, zpd
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
 
@@ -73,7 +73,7 @@ def test_grad_scores_equal_separate_gradients():
     # The oracle: each task's gradient taken on its own, by plain autodiff of the loss.
     gradient_norm = jax.jit(lambda p, b: optax.tree.norm(jax.grad(loss_fn)(p, b)))
 
-    norms, batch_norm = jax.jit(lambda p, b: zpd.grad_scores(loss_fn, p, b))(params, batch)
+    norms, batch_norm = jax.jit(lambda p, b: scores.gradient_norms(loss_fn, p, b))(params, batch)
     separate = []
     for k in range(4):
         single = jax.tree_util.tree_map(lambda x: x[:, k:k + 1], batch)

@@ -31,6 +31,7 @@
 from __future__ import annotations
 
 import functools
+import math
 import os
 import platform
 import time
@@ -51,6 +52,17 @@ DR_BENCHMARKS = {
     "dr": _NO_DIAGNOSTICS,
     "dr-dcd": {**_NO_DIAGNOSTICS, "dr": {"new_level_per_episode": False}},
 }
+# The replay teachers ``zone bench`` times at their paper configuration (JaxUED's maze_plr.py),
+# after enough updates to fill the buffer to its replay threshold (steady state, where updates
+# replay): the same window JaxUED's own script is timed over (benchmarks/jaxued_plr_sps.py).
+REPLAY_BENCHMARKS = ("robust-plr", "plr", "accel")
+
+
+def replay_fill_updates(config: TrainConfig) -> int:
+    """Updates of new levels before a replay teacher's buffer reaches its minimum fill."""
+    return math.ceil(config.plr.capacity * config.plr.min_fill / config.num_levels)
+
+
 # The PAIRED variants ``zone bench`` times, as config overrides of the paper configuration.
 PAIRED_BENCHMARKS = {
     "paired": {"algo": "paired", "zone": "none", "grad": {"log_norms": "off"}},
@@ -172,11 +184,12 @@ def update_flops(config: TrainConfig) -> float:
     return total
 
 
-def training_rate(config: TrainConfig, updates: int,
-                  seeds: int | None = None) -> tuple[float, float, float]:
+def training_rate(config: TrainConfig, updates: int, seeds: int | None = None,
+                  warmup: int = 1) -> tuple[float, float, float]:
     """(student steps/s, seconds per update, GFLOP per update) for ``config``, run as the
-    trainer runs it: compiled chunks of ``config.updates_per_chunk`` updates, back to back.
-    With ``seeds`` that many seeds train in one program (``vmap``) and steps/s is their sum."""
+    trainer runs it: compiled chunks of ``config.updates_per_chunk`` updates, back to back,
+    after ``warmup`` untimed ones. With ``seeds`` that many seeds train in one program
+    (``vmap``) and steps/s is their sum."""
     curriculum = build_curriculum(config)
     chunk = config.updates_per_chunk
     run = functools.partial(curriculum.run, num_updates=chunk)
@@ -186,7 +199,8 @@ def training_rate(config: TrainConfig, updates: int,
         state = jax.jit(jax.vmap(curriculum.init))(jax.random.split(jax.random.PRNGKey(0), seeds))
         run = jax.vmap(run)
     compiled = jax.jit(run).lower(state).compile()
-    state, metrics, _ = compiled(state)  # warm-up: first-touch allocations
+    for _ in range(warmup):  # first-touch allocations; a replay teacher's buffer filling
+        state, metrics, _ = compiled(state)
     jax.block_until_ready(metrics)
     chunks = max(1, updates // chunk)
     start = time.perf_counter()
@@ -294,6 +308,15 @@ def run_benchmarks(what: tuple[str, ...], updates: int = 3) -> dict:
                         f"{name}_gflop_per_update": gflop, f"{name}_peak_gb": peak_gb})
         print(f"{name + ', paper config:':30s}{sps:10,.0f} protagonist steps/s ({seconds:.2f} s/update, "
               f"{gflop:.0f} GFLOP/update = {gflop / seconds:.0f} GFLOP/s), peak memory {peak_gb:.2f} GB")
+    for name in REPLAY_BENCHMARKS:
+        if name not in what:
+            continue
+        config = replace_nested(preset("paper", name), {"grad": {"log_norms": "off"}})
+        fill = replay_fill_updates(config)
+        sps, seconds, _ = training_rate(config, updates, warmup=fill)
+        results.update({f"{name}_sps": sps, f"{name}_seconds_per_update": seconds})
+        print(f"{name + ', paper config:':30s}{sps:10,.0f} student steps/s ({seconds:.2f} s/update "
+              f"over {updates} updates after the {fill} that fill the buffer)")
     if "seeds" in what:
         for algo in ("dr", "paired"):
             config = preset("cpu", algo)

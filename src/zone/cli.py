@@ -123,12 +123,14 @@ class Bench:
     """Measure speed on this machine (paper configuration: 32 envs x 256 steps, LSTM 256)."""
 
     what: tuple[Literal["matmul", "env", "lstm", "dr", "dr-dcd", "paired", "paired+reject+grad",
-                        "seeds", "point", "goalgan", "goalgan+reject", "ant", "goalgan-ant"],
+                        "robust-plr", "plr", "accel", "seeds", "point", "goalgan",
+                        "goalgan+reject", "ant", "goalgan-ant"],
                 ...] = (
         "matmul", "env", "lstm", "dr", "dr-dcd", "paired", "paired+reject+grad", "seeds", "point",
         "goalgan", "goalgan+reject", "ant")
     updates: int = 3
-    """timed training updates (after one warm-up chunk)"""
+    """timed training updates (after one warm-up chunk; the replay teachers after the updates
+    that fill their buffers)"""
 
     def __post_init__(self):
         at_least("--updates", self.updates, 1)

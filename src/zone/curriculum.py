@@ -16,6 +16,10 @@ REJECT and GRAD are optional, and they work with any teacher:
   configured otherwise.
 - GRAD: the per-task gradient norms of the protagonist's PPO loss, at the parameters before the
   update, combined with the teacher's own reward.
+For a replay teacher (PLR, Robust PLR, ACCEL, SFL) the teacher's reward is each level's score
+(``zone.scores``: positive value loss, MaxMC, learnability), so GRAD enters the score the buffer
+ranks by; such a teacher may keep the students off a batch (``trains_student``: Robust PLR's new
+levels) and may score candidate tasks of its own between updates (``refresh``: SFL).
 The rollouts are the same with or without them, and every collected protagonist step counts,
 rejected ones included. The criterion is evaluated in every variant that has one, REJECT or
 not, so the share of tasks it would reject is logged for the base algorithm too (the paper's
@@ -35,6 +39,7 @@ from flax import struct
 from flax.training.train_state import TrainState
 
 from zone import ppo, rollout, tree, zpd
+from zone import scores as scores_lib
 from zone.envs.base import World, add_batch_axes
 from zone.teachers.base import Teacher
 
@@ -66,26 +71,36 @@ class TaskScores:
 
     protagonist, antagonist: ``rollout.EpisodeStats`` (K,) each (antagonist None without one);
     regret (K,): antagonist's best return minus protagonist's mean return (zeros without an
-    antagonist); grad_norms (K,) or None: the protagonist's per-task gradient norms;
-    accept (K,) bool: REJECT's mask (all True without REJECT); teacher_reward (K,): what the
-    teacher is paid per task; teacher_indices (K,): the tasks the teacher learns from.
+    antagonist); positive_value_loss, mean_value (K,): the protagonist's positive value loss and
+    episode-averaged value (``zone.scores``: what PLR's scores are made of); grad_norms (K,) or
+    None: the protagonist's per-task gradient norms; accept (K,) bool: the criterion's mask;
+    teacher_reward (K,): what the teacher is paid per task (a replay teacher: each level's
+    score); teacher_indices (K,): the tasks the teacher learns from, refilled to K as REJECT
+    refills, and teacher_mask (K,) bool the same set as a mask (all True unless REJECT filters
+    the teacher).
     """
 
     protagonist: rollout.EpisodeStats
     antagonist: Optional[rollout.EpisodeStats]
     regret: jax.Array
+    positive_value_loss: Optional[jax.Array] = None
+    mean_value: Optional[jax.Array] = None
     grad_norms: Optional[jax.Array] = None
     accept: Optional[jax.Array] = None
     teacher_reward: Optional[jax.Array] = None
     teacher_indices: Optional[jax.Array] = None
+    teacher_mask: Optional[jax.Array] = None
 
 
-def regret(protagonist: rollout.EpisodeStats, antagonist: rollout.EpisodeStats,
-           clip: bool = True) -> jax.Array:
-    """PAIRED's regret per task: the antagonist's best return over its finished episodes minus
-    the protagonist's mean return over its own (0 for a student with none), clipped at 0."""
-    value = antagonist.max_return - protagonist.mean_return
-    return jnp.maximum(value, 0.0) if clip else value
+def value_scores(trajectory: rollout.Trajectory, end: rollout.RolloutEnd,
+                 config: ppo.PPOConfig) -> tuple[jax.Array, jax.Array]:
+    """A student's positive value loss and episode-averaged value per task (K,) from its
+    (T, K) rollout, with the GAE of its own PPO settings (not normalised)."""
+    advantages, _ = ppo.gae(trajectory.rewards, trajectory.values, trajectory.done,
+                            trajectory.truncated, end.value, config.gamma, config.gae_lambda,
+                            config.bootstrap_time_limits, config.bootstrap_rollout_end)
+    return (scores_lib.positive_value_loss(advantages, trajectory.done),
+            scores_lib.episode_time_average(trajectory.values, trajectory.done))
 
 
 @dataclass(frozen=True)
@@ -176,45 +191,25 @@ class Curriculum:
         # Generate tasks.
         levels, proposal = self.teacher.propose(propose_key, state.teacher, k)
 
-        # Evaluate tasks: each student's rollouts on every level.
+        # Evaluate tasks: each student's rollouts on every level, and what they say of each.
         next_level = (functools.partial(self.teacher.sample_level, state=state.teacher)
                       if self.new_level_per_episode else None)
         trajectories, ends = jax.vmap(
             lambda key, params: self._rollout(key, params, levels, next_level))(
             jax.random.split(rollout_key, s), students.params)
-        stats = jax.vmap(rollout.episode_stats)(trajectories)
-        protagonist = student_at(stats, PROTAGONIST)
-        antagonist = student_at(stats, ANTAGONIST) if s > 1 else None
-        scores = TaskScores(
-            protagonist=protagonist, antagonist=antagonist,
-            regret=(regret(protagonist, antagonist, self.clip_regret) if s > 1
-                    else jnp.zeros((k,), jnp.float32)))
+        scores, zone_metrics = self._score(trajectories, ends, state.protagonist.params)
+        protagonist, antagonist = scores.protagonist, scores.antagonist
 
-        # GRAD's scores: how far each task alone would move the protagonist.
-        zone_metrics = {}
-        if self.zone.grad_mode is not None or self.zone.grad_norms:
-            full_batch = ppo.make_batch(student_at(trajectories, PROTAGONIST),
-                                        student_at(ends, PROTAGONIST), self.ppo_config)
-            grad_norms, batch_grad_norm = zpd.grad_scores(self._loss, state.protagonist.params,
-                                                          full_batch, axis=1)
-            scores = scores.replace(grad_norms=grad_norms)
-            zone_metrics.update({"zone/grad_norm_mean": grad_norms.mean(),
-                                 "zone/grad_norm_max": grad_norms.max(),
-                                 "zone/batch_grad_norm": batch_grad_norm})
-
-        # The difficulty criterion, REJECT or not: what it would reject is logged for every variant.
         everything = jnp.arange(k)
         indices = jnp.broadcast_to(everything, (s, k))
         train = jnp.ones((s,), jnp.bool_)
         # Whether the teacher trains: None when nothing can skip it (no masking in the program).
         teacher_indices, teacher_trained = everything, None
-        if self.zone.criterion is not None:
-            accept = self.zone.criterion(scores)
-            scores = scores.replace(accept=accept)
-            zone_metrics["zone/rejection_rate"] = zpd.rejection_rate(accept)
+        teacher_mask = jnp.ones((k,), jnp.bool_)
 
         # REJECT: the protagonist (and the teacher) keep the tasks in the zone, refilled to K.
         if self.zone.reject:
+            accept = scores.accept
             kept = zpd.refill_indices(reject_key, accept)
             trained = accept.any() | self.zone.train_when_all_rejected
             indices = indices.at[PROTAGONIST].set(kept)
@@ -223,25 +218,36 @@ class Curriculum:
                 indices = indices.at[ANTAGONIST].set(kept)
                 train = train.at[ANTAGONIST].set(trained)
             if self.zone.filter_teacher:
-                teacher_indices, teacher_trained = kept, trained
+                teacher_indices, teacher_trained, teacher_mask = kept, trained, accept
                 zone_metrics["zone/teacher_trained"] = trained.astype(jnp.float32)
+
+        # A replay teacher may keep the students off a batch (Robust PLR's new levels).
+        gate = self.teacher.trains_student(proposal) if hasattr(self.teacher, "trains_student") else None
+        if gate is not None:
+            train = train & gate
         zone_metrics["zone/student_trained"] = train[PROTAGONIST].astype(jnp.float32)
 
         # Train the students.
-        new_students, ppo_metrics = jax.vmap(self._train_student)(
-            jax.random.split(student_key, s), students, trajectories, ends, indices)
-        if self.zone.reject:
+        def train_students(_):
+            return jax.vmap(self._train_student)(
+                jax.random.split(student_key, s), students, trajectories, ends, indices)
+
+        if gate is None:
+            new_students, ppo_metrics = train_students(None)
+        else:
+            # A real branch: a batch the students skip costs no update (one seed per program).
+            skipped = nan_like(jax.eval_shape(train_students, None)[1])
+            new_students, ppo_metrics = jax.lax.cond(gate, train_students,
+                                                     lambda _: (students, skipped), None)
+        if self.zone.reject or gate is not None:
             students = tree.where(train, new_students, students)
             ppo_metrics = tree.where(train, ppo_metrics, nan_like(ppo_metrics))
         else:
             students = new_students
 
-        # Train the teacher, with GRAD's reward where it is on.
-        teacher_reward = self.teacher.reward(scores)
-        if self.zone.grad_mode is not None:
-            teacher_reward = zpd.teacher_reward(teacher_reward, scores.grad_norms,
-                                                self.zone.grad_mode, self.zone.grad_weight)
-        scores = scores.replace(teacher_reward=teacher_reward, teacher_indices=teacher_indices)
+        # Train the teacher, with GRAD's reward (or level score) where it is on.
+        scores = scores.replace(teacher_reward=self._teacher_reward(scores, proposal),
+                                teacher_indices=teacher_indices, teacher_mask=teacher_mask)
         teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal, scores)
         if teacher_trained is not None:
             teacher = tree.where(teacher_trained, teacher, state.teacher)
@@ -260,6 +266,118 @@ class Curriculum:
             metrics["teacher/regret"] = scores.regret.mean()
         state = CurriculumState(students=students, teacher=teacher, key=key, update=state.update + 1)
         return state, metrics, levels
+
+    def _score(self, trajectories: rollout.Trajectory, ends: rollout.RolloutEnd, params
+               ) -> tuple[TaskScores, dict]:
+        """What the students' rollouts ((S, T, K) arrays, protagonist first) say about each of
+        the K tasks: episode results, regret, value scores, GRAD's gradient norms (the
+        protagonist's, at ``params``) and the difficulty criterion's mask. The criterion is
+        evaluated REJECT or not, so the share it would reject is logged for every variant (the
+        paper's Figure 5b). Returns the scores and the ZONE metrics."""
+        s, k = trajectories.rewards.shape[0], trajectories.rewards.shape[2]
+        stats = jax.vmap(rollout.episode_stats)(trajectories)
+        protagonist = student_at(stats, PROTAGONIST)
+        antagonist = student_at(stats, ANTAGONIST) if s > 1 else None
+        trajectory, end = student_at(trajectories, PROTAGONIST), student_at(ends, PROTAGONIST)
+        positive_value_loss, mean_value = value_scores(trajectory, end, self.ppo_config)
+        scores = TaskScores(
+            protagonist=protagonist, antagonist=antagonist,
+            regret=(scores_lib.regret(protagonist, antagonist, self.clip_regret) if s > 1
+                    else jnp.zeros((k,), jnp.float32)),
+            positive_value_loss=positive_value_loss, mean_value=mean_value)
+
+        metrics = {}
+        # GRAD's scores: how far each task alone would move the protagonist.
+        if self.zone.grad_mode is not None or self.zone.grad_norms:
+            grad_norms, batch_grad_norm = self._grad_norms(params, trajectory, end)
+            scores = scores.replace(grad_norms=grad_norms)
+            metrics.update({"zone/grad_norm_mean": grad_norms.mean(),
+                            "zone/grad_norm_max": grad_norms.max(),
+                            "zone/batch_grad_norm": batch_grad_norm})
+        if self.zone.criterion is not None:
+            accept = self.zone.criterion(scores)
+            scores = scores.replace(accept=accept)
+            metrics["zone/rejection_rate"] = zpd.rejection_rate(accept)
+        return scores, metrics
+
+    def _grad_norms(self, params, trajectory, end) -> tuple[jax.Array, jax.Array]:
+        """The per-task gradient norms of a (T, B) rollout. The per-task gradients of a batch
+        are held at once, so a B larger than K is taken in batches of the largest size up to K
+        that divides B, each normalised as an update's batch is. Returns ((B,), batch norm ())."""
+        b = trajectory.rewards.shape[1]
+        k = max(d for d in range(1, min(b, self.num_levels) + 1) if b % d == 0)
+        if b == k:
+            batch = ppo.make_batch(trajectory, end, self.ppo_config)
+            return scores_lib.gradient_norms(self._loss, params, batch, axis=1)
+
+        def split(x, axis):
+            x = jnp.moveaxis(x, axis, 0)
+            return jnp.moveaxis(x.reshape((b // k, k) + x.shape[1:]), 1, axis + 1)
+
+        def one(chunk):
+            part, part_end = chunk
+            batch = ppo.make_batch(part, part_end, self.ppo_config)
+            return scores_lib.gradient_norms(self._loss, params, batch, axis=1)
+
+        chunks = (jax.tree_util.tree_map(lambda x: split(x, 1), trajectory),
+                  jax.tree_util.tree_map(lambda x: split(x, 0), end))
+        norms, batch_norms = jax.lax.map(one, chunks)
+        return norms.reshape(b), batch_norms.mean()
+
+    def _teacher_reward(self, scores: TaskScores, proposal) -> jax.Array:
+        """What the teacher is paid per task: its own reward, combined with GRAD's gradient
+        norms where GRAD is on."""
+        reward = self.teacher.reward(scores, proposal)
+        if self.zone.grad_mode is None:
+            return reward
+        return zpd.teacher_reward(reward, scores.grad_norms, self.zone.grad_mode,
+                                  self.zone.grad_weight)
+
+    # -- a teacher's own evaluation of candidate tasks (SFL), between updates -----------------
+
+    @property
+    def refresh_every(self) -> Optional[int]:
+        """Updates between two ``refresh`` calls, for a teacher that scores candidate tasks of
+        its own (SFL); None for the others."""
+        return getattr(self.teacher, "refresh_every", None)
+
+    def refresh(self, state: CurriculumState) -> tuple[CurriculumState, dict]:
+        """The teacher's ``refresh(key, state, evaluate)``, where ``evaluate(key, levels (N,),
+        num_steps, batch_size) -> TaskScores`` has the protagonist play ``num_steps`` on each
+        level (episodes replayed, ``batch_size`` levels at a time) and scores them as an
+        update scores its batch: episode results, GRAD's norms, the criterion, the teacher's
+        reward (GRAD-combined) and mask. Nothing trains. Returns the state and the teacher's
+        metrics."""
+        key, refresh_key = jax.random.split(state.key)
+        params = state.protagonist.params
+
+        def evaluate(eval_key, levels, num_steps: int, batch_size: int) -> TaskScores:
+            return self._evaluate(eval_key, params, levels, num_steps, batch_size)
+
+        teacher, metrics = self.teacher.refresh(refresh_key, state.teacher, evaluate)
+        return (state.replace(teacher=teacher, key=key),
+                {f"teacher/{name}": v for name, v in metrics.items()})
+
+    def _evaluate(self, key, params, levels, num_steps: int, batch_size: int) -> TaskScores:
+        n = jax.tree_util.tree_leaves(levels)[0].shape[0]
+        if n % batch_size:
+            raise ValueError(f"{n} levels do not split into batches of {batch_size}")
+        chunks = jax.tree_util.tree_map(
+            lambda x: x.reshape((n // batch_size, batch_size) + x.shape[1:]), levels)
+
+        def one(inputs):
+            chunk_key, chunk = inputs
+            trajectory, end = rollout.collect_on_tasks(
+                chunk_key, self.env, self.net.apply, params, self.net.initial_carry(batch_size),
+                chunk, num_steps)
+            one_student = functools.partial(jax.tree_util.tree_map, lambda x: x[None])
+            return self._score(one_student(trajectory), one_student(end), params)[0]
+
+        scores = jax.lax.map(one, (jax.random.split(key, n // batch_size), chunks))
+        scores = jax.tree_util.tree_map(lambda x: x.reshape((n,) + x.shape[2:]), scores)
+        mask = (scores.accept if self.zone.reject and self.zone.filter_teacher
+                else jnp.ones((n,), jnp.bool_))
+        return scores.replace(teacher_reward=self._teacher_reward(scores, None), teacher_mask=mask)
 
     # -- the pieces, each for one student (vmapped over the students) ------------------------
 

@@ -5,17 +5,17 @@ keeps the accepted tasks and refills the rejected slots by sampling accepted tas
 replacement, so shapes stay fixed (K tasks) and it jits. No extra rollouts are run.
 
 GRAD: the norm of the gradient of the student's loss on each task's trajectory alone, for all K
-tasks at once with ``vmap``; the teacher's reward combines it with its original reward.
+tasks at once with ``vmap`` (``zone.scores.gradient_norms``); the teacher's reward, or a replay
+teacher's level score, combines it with its original one.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
-import optax
 
 # -- REJECT -------------------------------------------------------------------------------------
 
@@ -89,26 +89,6 @@ def rejection_rate(accept: jax.Array) -> jax.Array:
 
 
 # -- GRAD ---------------------------------------------------------------------------------------
-
-
-def grad_scores(loss_fn: Callable, params, tasks, axis: int = 1) -> tuple[jax.Array, jax.Array]:
-    """GRAD's scores: g_k = || d loss(params, task k alone) / d params || for every task, by
-    ``vmap`` over the tasks, and the norm of the whole batch's gradient.
-
-    ``loss_fn(params, tasks)`` takes a batch with the task axis at ``axis`` and averages over its
-    steps; each task is passed as a batch of one. With tasks of equal length the batch loss is
-    the mean of the per-task losses, so the batch gradient is the mean of the per-task ones and
-    comes at no extra cost. Norms cover every parameter (actor and critic), before clipping.
-    Returns (per-task norms (K,), batch norm ()).
-    """
-    def one(task):
-        single = jax.tree_util.tree_map(lambda x: jnp.expand_dims(x, axis), task)
-        return jax.grad(loss_fn)(params, single)
-
-    grads = jax.vmap(one, in_axes=(axis,))(tasks)
-    per_task = jax.vmap(optax.tree.norm)(grads)
-    batch = optax.tree.norm(jax.tree_util.tree_map(lambda g: g.mean(0), grads))
-    return per_task, batch
 
 
 GradMode = Literal["add", "multiply", "grad_only"]

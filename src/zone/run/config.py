@@ -30,6 +30,8 @@ from zone.teachers.dr import DRConfig
 from zone.teachers.goal_sac import GoalTeacherConfig
 from zone.teachers.goalgan import GoalGANConfig
 from zone.teachers.paired import PAIREDConfig
+from zone.teachers.plr import PLRConfig
+from zone.teachers.sfl import SFLConfig
 from zone.teachers.registry import ALGOS, entry as teacher_entry
 from zone.zpd import RejectConfig
 
@@ -65,8 +67,9 @@ class GradConfig:
     """GRAD: how the teacher's reward combines with the protagonist's per-task gradient norm g:
     ``add`` is regret + weight * g (sparse rewards, the maze), ``multiply`` is regret * g (dense
     rewards). ``log_norms`` computes the norms for the diagnostics where GRAD does not need them:
-    ``auto`` does for a learning teacher (PAIRED, GRAD-only: about 3% of an update) and not for
-    DR (about 30% of its update, measured at the paper configuration)."""
+    ``auto`` does for PAIRED and GRAD-only (about 3% of an update) and not for the teachers
+    without a network of their own, DR and the replay teachers (about 30% of DR's update,
+    measured at the paper configuration)."""
 
     mode: Literal["add", "multiply"] = "add"
     weight: float = 1.0
@@ -153,8 +156,9 @@ class TrainConfig:
     """Everything that defines a training run."""
 
     algo: Literal[ALGOS] = "dr"
-    """the teacher: domain randomisation, PAIRED, or PAIRED's teacher paid the protagonist's
-    per-task gradient norm alone (GRAD-only)"""
+    """the teacher: domain randomisation, PAIRED, PAIRED's teacher paid the protagonist's
+    per-task gradient norm alone (GRAD-only), Goal GAN, or a replay teacher: PLR, Robust PLR,
+    ACCEL, SFL"""
     zone: Literal["none", "reject", "grad", "reject+grad"] = "none"
     """ZONE techniques: reject trains the protagonist (and the teacher) only on tasks in the
     zone (regret > 0 with an antagonist, else success rate in [reject.success_min,
@@ -172,6 +176,10 @@ class TrainConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     dr: DRConfig = field(default_factory=DRConfig)
     paired: PAIREDConfig = field(default_factory=PAIREDConfig)
+    plr: PLRConfig = field(default_factory=PLRConfig)
+    """PLR, Robust PLR and ACCEL: the level buffer (JaxUED's settings)"""
+    sfl: SFLConfig = field(default_factory=SFLConfig)
+    """SFL: the learnability sampling (its reference's settings)"""
     reject: RejectConfig = field(default_factory=RejectConfig)
     grad: GradConfig = field(default_factory=GradConfig)
     goals: GoalsConfig = field(default_factory=GoalsConfig)
@@ -265,7 +273,7 @@ class TrainConfig:
         """Whether the per-task gradient norms are computed (and logged) in this run."""
         if self.uses_grad or self.grad.log_norms == "on":
             return True
-        return self.grad.log_norms == "auto" and teacher_entry(self.algo).learns
+        return self.grad.log_norms == "auto" and teacher_entry(self.algo).log_norms
 
 
 GOALGAN_OUTER_ITERATIONS = 299
@@ -273,8 +281,20 @@ GOALGAN_OUTER_ITERATIONS = 299
 # ucl-dark/paired's per-algorithm settings (its train_scripts/configs/minigrid/*.json), which the
 # paper preset adds to the defaults: its DR config trains the students with entropy 0.1, its
 # PAIRED config with 0 (the default).
+# JaxUED's maze_plr.py trains PLR, Robust PLR and ACCEL's students with GAE lambda 0.98 and
+# entropy 1e-3, and bootstraps an episode still running at the rollout's end.
+JAXUED_PLR_PPO = {"ppo": {"gae_lambda": 0.98, "entropy_coef": 1e-3, "bootstrap_rollout_end": True}}
 REFERENCE_ALGO_SETTINGS: dict[str, dict] = {
     "dr": {"ppo": {"entropy_coef": 0.1}},
+    "plr": JAXUED_PLR_PPO,
+    "robust-plr": JAXUED_PLR_PPO,
+    "accel": JAXUED_PLR_PPO,
+    # SFL's maze run (minigrid-sfl.yaml with ippo-minigrid.yaml): 256 levels per update, 60
+    # random walls, PPO with 4 epochs of 4 minibatches, clip 0.04, gamma 0.99, lr 2.5e-4, an
+    # LSTM of 512, no entropy bonus.
+    "sfl": {"num_levels": 256, "dr": {"num_walls": 60}, "student": {"lstm_size": 512},
+            "ppo": {"learning_rate": 2.5e-4, "epochs": 4, "minibatches": 4, "clip_eps": 0.04,
+                    "gamma": 0.99, "gae_lambda": 0.95, "entropy_coef": 0.0}},
     # rllab-curriculum's point-maze Goal GAN (maze_gan.py): 300 GAN iterations per outer
     # iteration and for pretraining, and range(1, outer_iters = 300): 299 outer iterations of
     # 5 x 20,000 training steps plus 10,000 on-policy states, 110,000 student steps each.
@@ -334,7 +354,21 @@ PRESETS: dict[str, dict] = {
 
 
 # What a preset changes for one algorithm beyond its own settings (which are the maze's).
+# SFL on two cores: the cpu preset's student and levels (its own reference settings are for 256
+# levels and an LSTM of 512), 512 candidates of 512 steps scored every 25 updates, 64 kept.
+SFL_CPU = {"num_levels": 16, "dr": {"num_walls": 25}, "student": {"lstm_size": 64},
+           "ppo": {"epochs": 5, "minibatches": 1, "clip_eps": 0.2, "gamma": 0.995},
+           "sfl": {"candidates": 512, "batch_size": 256, "rollout_steps": 512,
+                   "buffer_size": 64, "refresh_every": 25}}
+# PLR, Robust PLR and ACCEL on two cores: a buffer of 1,000 levels (the reference's 4,000 takes
+# 125 updates of 16 new levels to reach its minimum fill, a tenth of the cpu preset's run, in
+# which Robust PLR trains nothing).
+PLR_CPU = {"plr": {"capacity": 1000}}
 PRESET_ALGO_SETTINGS: dict[tuple[str, str], dict] = {
+    ("cpu", "sfl"): SFL_CPU,
+    ("cpu", "plr"): PLR_CPU,
+    ("cpu", "robust-plr"): PLR_CPU,
+    ("cpu", "accel"): PLR_CPU,
     # The paper's point U-maze run cut to 60 outer iterations (6.6M steps), coverage every 5.
     ("cpu", "goalgan"): {"total_steps": 60 * 110_000, "eval": {"every": 5},
                          "checkpoint_every": 10, "images_every": 20},

@@ -5,9 +5,10 @@ A spec is a TOML file:
 
     preset = "cpu"                    # the base config (paper or cpu)
     seeds = "0:10"                    # START:STOP or a list of seeds
-    cells = [                         # algorithm and ZONE variant(s) per entry
+    cells = [                         # algorithm(s) and ZONE variant(s) per entry, crossed
       {algo = "paired", zone = ["none", "reject", "grad", "reject+grad"]},
       {algo = "grad-only"},
+      {algo = ["plr", "accel"], zone = ["none", "reject+grad"]},
     ]
     [overrides]                       # applied to every cell (dotted keys for nested fields)
     total_steps = 5_000_000
@@ -93,12 +94,12 @@ def load_spec(path: Path) -> list[Cell]:
         where = f"{path} cells[{n}]"
         if set(entry) - {"algo", "zone"}:
             raise ValueError(f"{where}: only algo and zone may be given, got {sorted(entry)}")
-        zones = entry.get("zone", "none")
-        for zone in zones if isinstance(zones, list) else [zones]:
+        zones, algos = entry.get("zone", "none"), entry.get("algo", "dr")
+        for algo, zone in itertools.product(algos if isinstance(algos, list) else [algos],
+                                            zones if isinstance(zones, list) else [zones]):
             for combo in itertools.product(*grid.values()):
                 chosen = dict(zip(grid, combo))
                 try:
-                    algo = entry.get("algo", "dr")
                     chosen_changes = _nested(chosen, where)
                     world = config_lib.merge(overrides, chosen_changes).get("world")
                     changes = config_lib.merge(

@@ -313,7 +313,7 @@ class Trainer:
         self.curriculum = build_curriculum(config)
         self.num_updates = updates_for(config)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
-        self._compiled: dict[int, object] = {}
+        self._compiled: dict[int | str, object] = {}
         self._locks = [FolderLock(run.run_dir, "zone train") for run in self.runs]
         try:
             for lock in self._locks:
@@ -383,9 +383,11 @@ class Trainer:
                        update * steps_per_update * len(self.runs)) as bar:
             while update < self.num_updates:
                 length = min(self.chunk, self.num_updates - update)
+                refresh_metrics, refresh_seconds = self._refresh(update)
                 chunk_fn = self._compile(length)
                 steps_before = self._steps_so_far()
-                started = time.perf_counter()
+                # A refresh's scoring is the teacher's compute: it counts in the chunk's time.
+                started = time.perf_counter() - refresh_seconds
                 state, metrics, levels, finite = chunk_fn(self.state)
                 metrics, levels, finite = jax.device_get((metrics, levels, finite))
                 elapsed = time.perf_counter() - started
@@ -412,6 +414,8 @@ class Trainer:
                              "sps": sps, "time": elapsed / length,
                              **{k: float(v[j]) for k, v in seed_metrics.items()}}
                             for j in range(length)]
+                    rows[0].update({k: float(v[i] if self.batched else v)
+                                    for k, v in refresh_metrics.items()})
                     if final or chunk_index % eval_chunks == 0:
                         last_eval[i] = self.evaluate(update, i)
                         rows[-1].update(last_eval[i])
@@ -462,6 +466,23 @@ class Trainer:
         rounds), per seed; None elsewhere."""
         steps = getattr(self.state, "steps_played", None)
         return None if steps is None else np.asarray(steps)
+
+    def _refresh(self, update: int) -> tuple[dict, float]:
+        """A teacher's own scoring of candidate tasks before ``update``, every ``refresh_every``
+        updates (SFL's learnability set; ``Curriculum.refresh``). The state saved after a chunk
+        holds the last refresh, so a run resumed at a refresh's update runs it again from the
+        same key. Returns its metrics (none when it is not due) and its seconds, compilation
+        excluded."""
+        every = getattr(self.curriculum, "refresh_every", None)
+        if not every or update % every:
+            return {}, 0.0
+        if "refresh" not in self._compiled:
+            refresh = jax.vmap(self.curriculum.refresh) if self.batched else self.curriculum.refresh
+            self._compiled["refresh"] = jax.jit(refresh).lower(self.state).compile()
+        started = time.perf_counter()
+        self.state, metrics = self._compiled["refresh"](self.state)
+        metrics = jax.device_get(metrics)
+        return metrics, time.perf_counter() - started
 
     def _compile(self, length: int):
         """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it),

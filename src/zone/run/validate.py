@@ -79,6 +79,9 @@ RULES: tuple[tuple[str, Range], ...] = (
     ("*num_seed_steps", NON_NEGATIVE), ("*old_goals", NON_NEGATIVE), ("*num_old_goals", NON_NEGATIVE),
     ("*_target", FINITE), ("*target_entropy", FINITE), ("*log_std_*", FINITE), ("*bias_init", FINITE),
     ("*clip_eps", POSITIVE),
+    ("plr.replay_prob", PROBABILITY), ("plr.min_fill", PROBABILITY),
+    ("plr.staleness_coef", PROBABILITY), ("plr.temperature", POSITIVE),
+    ("plr.num_edits", NON_NEGATIVE), ("sfl.buffer_share", PROBABILITY),
     # Sizes, counts, lengths and intervals: at least one.
     *((pattern, COUNT) for pattern in (
         "total_steps", "num_levels", "rounds", "updates_per_chunk", "checkpoint_every",
@@ -88,7 +91,7 @@ RULES: tuple[tuple[str, Range], ...] = (
         "*batch_size", "*horizon", "*student_iterations", "*_episodes", "*gan_iterations",
         "*new_goals", "*first_goals", "*fifo_size", "*capacity", "*cg_iters", "*max_backtracks",
         "*gan_evaluations", "*gan_retrain_every", "*gan_pretrain_states", "*_every",
-        "*updates_per_round")),
+        "*updates_per_round", "sfl.candidates", "sfl.rollout_steps", "sfl.buffer_size")),
 )
 
 
@@ -191,8 +194,9 @@ def _check_sizes(config) -> None:
         _fail("maze.view_size", "must be odd (the agent sees as far left as right)",
               maze.view_size)
     if config.world == "maze":
-        # The teacher in use: DR's random walls, or PAIRED's (and GRAD-only's) adversary.
-        teacher = "dr" if config.algo == "dr" else "paired"
+        # The teacher in use: PAIRED's (and GRAD-only's) adversary, or DR's random walls (which
+        # the replay teachers draw their new levels with).
+        teacher = "paired" if config.has_antagonist else "dr"
         cells, walls = maze.height * maze.width, getattr(config, teacher).num_walls
         if walls > cells - 2:
             _fail(f"{teacher}.num_walls", f"must leave room for the agent and the goal in a "
@@ -204,6 +208,8 @@ def _check_sizes(config) -> None:
             if config.num_levels % minibatches:
                 _fail(f"{learner}.minibatches", f"must divide --num-levels {config.num_levels} "
                                                 f"(minibatches split the levels)", minibatches)
+    if config.algo == "sfl":
+        _check_sfl(config)
     for name in config.eval.mazes:
         try:
             prefabs.get(name)
@@ -227,6 +233,22 @@ def _check_sizes(config) -> None:
         _fail("domain_gan.new_goals", f"plus {flag('domain_gan.old_goals')} ({gan.old_goals}) "
                                       f"must fit in {flag('domain_gan.first_goals')} "
                                       f"{gan.first_goals}", gan.new_goals)
+
+
+def _check_sfl(config) -> None:
+    """SFL's candidates split into its batches, its kept set fits among them, and its refreshes
+    fall between chunks."""
+    sfl = config.sfl
+    if sfl.candidates % sfl.batch_size:
+        _fail("sfl.batch_size", f"must divide {flag('sfl.candidates')} {sfl.candidates}",
+              sfl.batch_size)
+    if sfl.buffer_size > sfl.candidates:
+        _fail("sfl.buffer_size", f"must not exceed {flag('sfl.candidates')} {sfl.candidates}",
+              sfl.buffer_size)
+    if sfl.refresh_every % config.updates_per_chunk:
+        _fail("sfl.refresh_every", f"must be a multiple of --updates-per-chunk "
+                                   f"{config.updates_per_chunk} (refreshes run between chunks)",
+              sfl.refresh_every)
 
 
 def at_least(name: str, value, low: int) -> None:

@@ -46,7 +46,7 @@ class DomainRandomisation:
         levels = jax.vmap(self.sample_level, in_axes=(0, None))(jax.random.split(key, n), state)
         return levels, ()
 
-    def reward(self, scores):
+    def reward(self, scores, proposal=None):
         """DR is never paid: its own reward is 0 for every task."""
         return jnp.zeros_like(scores.regret)
 

@@ -67,7 +67,7 @@ class PAIREDTeacher:
             self.net.initial_carry(n), obs, editor_state, self.editor.num_steps)
         return jax.vmap(to_level)(end.state), Proposal(trajectory=trajectory, end=end)
 
-    def reward(self, scores) -> jax.Array:
+    def reward(self, scores, proposal=None) -> jax.Array:
         """PAIRED's own reward per level: the students' regret (K,)."""
         return scores.regret
 

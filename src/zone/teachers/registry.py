@@ -24,7 +24,10 @@ DOMAINS = domain_worlds.NAMES
 
 @dataclass(frozen=True)
 class TeacherEntry:
-    """build: ``TrainConfig -> Teacher``. learns: trained on its reward. antagonist: the
+    """build: ``TrainConfig -> Teacher``. learns: what it proposes follows its reward (a
+    network trained on it, or a replay buffer ranked by it), so GRAD can pay it. log_norms: the
+    diagnostics' gradient norms are computed by default (PAIRED's own update dwarfs their cost;
+    a replay teacher's students' update does not). antagonist: the
     curriculum trains an antagonist and scores regret. zones: the ZONE variants that apply.
     base: the algorithm this one's variants are compared with (the report's probability of
     improvement). grad_mode: a GRAD reward combination the teacher always uses (GRAD-only).
@@ -39,6 +42,7 @@ class TeacherEntry:
     grad_mode: Optional[str] = None
     why_not: str = ""
     worlds: tuple[str, ...] = ("maze",)
+    log_norms: bool = False
 
 
 def _dr(config) -> Teacher:
@@ -60,6 +64,24 @@ def _goal_sac(config):
     return GoalTeacher(config.goal_teacher, state_dim, world.goal_low, world.goal_high)
 
 
+def _plr(config, robust: bool) -> Teacher:
+    from zone.teachers.plr import PLRTeacher
+    return PLRTeacher(config.maze.height, config.maze.width, config.num_levels, config.plr,
+                      config.dr, robust=robust)
+
+
+def _accel(config) -> Teacher:
+    from zone.teachers.accel import ACCELTeacher
+    return ACCELTeacher(config.maze.height, config.maze.width, config.num_levels, config.plr,
+                        config.dr)
+
+
+def _sfl(config) -> Teacher:
+    from zone.teachers.sfl import SFLTeacher
+    return SFLTeacher(config.maze.height, config.maze.width, config.num_levels, config.sfl,
+                      config.dr)
+
+
 def _goalgan(config) -> Teacher:
     if config.is_domain_world:
         from zone.envs.domains import worlds as domains
@@ -75,16 +97,23 @@ TEACHERS: dict[str, TeacherEntry] = {
     "dr": TeacherEntry(build=_dr, learns=False, antagonist=False, zones=("none", "reject"),
                        base="dr", why_not="DR's teacher does not learn, so GRAD has nothing to reward"),
     "paired": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=ZONES, base="paired",
-                           worlds=("maze",) + DOMAINS),
+                           worlds=("maze",) + DOMAINS, log_norms=True),
     "grad-only": TeacherEntry(build=_paired, learns=True, antagonist=True, zones=("none", "reject"),
                               base="paired", grad_mode="grad_only",
                               why_not="GRAD-only already pays the teacher GRAD alone",
-                              worlds=("maze",) + DOMAINS),
+                              worlds=("maze",) + DOMAINS, log_norms=True),
     "goalgan": TeacherEntry(build=_goalgan, learns=False, antagonist=False,
                             zones=("none", "reject"), base="goalgan",
                             why_not="Goal GAN's teacher learns from labels, not a reward, so GRAD "
                                     "has nothing to reward",
                             worlds=("point-umaze", "point-spiral", "ant", "ant-maze") + DOMAINS),
+    # The replay teachers: GRAD enters their level scores (zone.teachers.plr).
+    "plr": TeacherEntry(build=lambda config: _plr(config, robust=False), learns=True,
+                        antagonist=False, zones=ZONES, base="plr"),
+    "robust-plr": TeacherEntry(build=lambda config: _plr(config, robust=True), learns=True,
+                               antagonist=False, zones=ZONES, base="robust-plr"),
+    "accel": TeacherEntry(build=_accel, learns=True, antagonist=False, zones=ZONES, base="accel"),
+    "sfl": TeacherEntry(build=_sfl, learns=True, antagonist=False, zones=ZONES, base="sfl"),
 }
 ALGOS = tuple(TEACHERS)
 
