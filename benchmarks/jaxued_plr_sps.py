@@ -47,15 +47,13 @@ import subprocess
 import tempfile
 import time
 
+from zone.bench import cpu_model
+
 STEPS_PER_UPDATE = 32 * 256   # the script's defaults: --num_train_envs 32, --num_steps 256
 FILL_UPDATES = 63   # new-level updates that fill the buffer to 2,000 levels, half of 4,000
-VARIANTS = {"robust-plr": [], "plr": ["--exploratory_grad_updates"], "accel": ["--use_accel"]}
-
-
-def cpu_model() -> str:
-    with open("/proc/cpuinfo") as f:
-        return next((line.split(":", 1)[1].strip() for line in f
-                     if line.startswith("model name")), "unknown CPU")
+# maze_plr.py's flags per variant; "dr" is for --script maze_dr.py (its DR baseline, no flags).
+VARIANTS = {"robust-plr": [], "plr": ["--exploratory_grad_updates"], "accel": ["--use_accel"],
+            "dr": []}
 
 
 def children_cpu() -> float:
@@ -80,7 +78,8 @@ def run_seconds(python: str, script: str, flags: list[str], updates: int) -> tup
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--python", required=True, help="the JaxUED venv's python")
-    parser.add_argument("--script", required=True, help="path to JaxUED's examples/maze_plr.py")
+    parser.add_argument("--script", required=True,
+                        help="path to JaxUED's examples/maze_plr.py (maze_dr.py for --variants dr)")
     parser.add_argument("--variants", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
     parser.add_argument("--updates", nargs=2, type=int, default=[80, 160], metavar=("A", "B"))
     args = parser.parse_args()
@@ -93,7 +92,7 @@ def main() -> None:
         capture_output=True, text=True, check=True).stdout.strip()
 
     print(f"{datetime.date.today()}; {cpu_model()}, {os.cpu_count()} cores; {versions}")
-    print(f"JaxUED maze_plr.py, 32 envs x 256 steps, LSTM; updates {short} -> {long}"
+    print(f"JaxUED {os.path.basename(args.script)}, 32 envs x 256 steps, LSTM; updates {short} -> {long}"
           + ("" if short >= FILL_UPDATES else f" (all new-level updates: replay starts after "
              f"{FILL_UPDATES})"))
     print(f"{'variant':<12}{f'wall {short}':>9}{f'wall {long}':>9}{'s/update':>10}"

@@ -249,19 +249,26 @@ def rows_without_timing(run_dir):
             for row in MetricsLog(run_dir / "metrics.jsonl").read()]
 
 
-@pytest.mark.parametrize("algo", ["accel", "sfl"])
-def test_a_run_with_a_full_buffer_resumes_to_identical_metrics(algo, tmp_path):
+@pytest.mark.parametrize("algo, seeds", [("accel", None), ("sfl", (0, 1))])
+def test_a_run_with_a_full_buffer_resumes_to_identical_metrics(algo, seeds, tmp_path):
+    """ACCEL's full buffer and SFL's refreshed set (two seeds in one program, the refresh
+    vmapped with them) come back from a checkpoint exactly."""
     config = small(algo, "reject+grad", total_steps=K * 16 * 10, reject={"success_min": 0.0,
                                                                        "success_max": 1.0})
-    whole = Trainer(config, tmp_path / "whole", progress=False)
+    whole = Trainer(config, tmp_path / "whole", progress=False, seeds=seeds)
     whole.run()
     if algo == "accel":
         assert int(whole.state.teacher.buffer.size) == 8  # full
-    stopped = Trainer(config, tmp_path / "stopped", progress=False)
+    stopped = Trainer(config, tmp_path / "stopped", progress=False, seeds=seeds)
     with pytest.raises(RunInterrupted):
         stopped._train(StopAfter(stopped, 6))
     stopped.close()
-    resumed = Trainer(config, tmp_path / "stopped", resume=True, progress=False)
+    resumed = Trainer(config, tmp_path / "stopped", resume=True, progress=False, seeds=seeds)
     assert resumed.start_update == 6
     resumed.run()
-    assert rows_without_timing(tmp_path / "stopped") == rows_without_timing(tmp_path / "whole")
+    for part in ([""] if seeds is None else [f"seed_{seed}" for seed in seeds]):
+        assert (rows_without_timing(tmp_path / "stopped" / part)
+                == rows_without_timing(tmp_path / "whole" / part))
+    if seeds is not None:  # the seeds' kept sets differ: each refresh is its seed's own
+        kept = np.asarray(whole.state.teacher.scores)
+        assert not np.array_equal(kept[0], kept[1])
