@@ -228,6 +228,15 @@ def test_every_replay_teacher_runs_with_every_zone_variant(algo, zone):
     for leaf in jax.tree_util.tree_leaves(state):
         if jnp.issubdtype(leaf.dtype, jnp.floating):
             assert np.isfinite(np.asarray(leaf)).all()
+    if (algo, zone) == ("accel", "reject+grad"):
+        # Seeds in one program: the buffer is one more leaf of the vmapped state.
+        states = jax.vmap(curriculum.init)(jax.random.split(jax.random.PRNGKey(1), 2))
+        update = jax.jit(jax.vmap(curriculum.update))
+        for _ in range(2):
+            states, metrics, _ = update(states)
+        buffers = states.teacher.buffer
+        assert buffers.scores.shape == (2, 8) and np.isfinite(np.asarray(buffers.scores)).all()
+        assert not np.array_equal(buffers.levels.wall_map[0], buffers.levels.wall_map[1])
 
 
 class StopAfter:
@@ -241,7 +250,7 @@ class StopAfter:
 
     @property
     def signal_name(self):
-        return "SIGTERM" if int(np.ravel(self.trainer.state.update)[0]) >= self.at else None
+        return "SIGTERM" if int(self.trainer.state.update) >= self.at else None
 
 
 def rows_without_timing(run_dir):
@@ -249,26 +258,21 @@ def rows_without_timing(run_dir):
             for row in MetricsLog(run_dir / "metrics.jsonl").read()]
 
 
-@pytest.mark.parametrize("algo, seeds", [("accel", None), ("sfl", (0, 1))])
-def test_a_run_with_a_full_buffer_resumes_to_identical_metrics(algo, seeds, tmp_path):
-    """ACCEL's full buffer and SFL's refreshed set (two seeds in one program, the refresh
-    vmapped with them) come back from a checkpoint exactly."""
+@pytest.mark.parametrize("algo", ["accel", "sfl"])
+def test_a_run_with_a_full_buffer_resumes_to_identical_metrics(algo, tmp_path):
+    """ACCEL's full buffer and SFL's refreshed set (a refresh is due at the update the run
+    stops at) come back from a checkpoint exactly."""
     config = small(algo, "reject+grad", total_steps=K * 16 * 10, reject={"success_min": 0.0,
                                                                        "success_max": 1.0})
-    whole = Trainer(config, tmp_path / "whole", progress=False, seeds=seeds)
+    whole = Trainer(config, tmp_path / "whole", progress=False)
     whole.run()
     if algo == "accel":
         assert int(whole.state.teacher.buffer.size) == 8  # full
-    stopped = Trainer(config, tmp_path / "stopped", progress=False, seeds=seeds)
+    stopped = Trainer(config, tmp_path / "stopped", progress=False)
     with pytest.raises(RunInterrupted):
         stopped._train(StopAfter(stopped, 6))
     stopped.close()
-    resumed = Trainer(config, tmp_path / "stopped", resume=True, progress=False, seeds=seeds)
+    resumed = Trainer(config, tmp_path / "stopped", resume=True, progress=False)
     assert resumed.start_update == 6
     resumed.run()
-    for part in ([""] if seeds is None else [f"seed_{seed}" for seed in seeds]):
-        assert (rows_without_timing(tmp_path / "stopped" / part)
-                == rows_without_timing(tmp_path / "whole" / part))
-    if seeds is not None:  # the seeds' kept sets differ: each refresh is its seed's own
-        kept = np.asarray(whole.state.teacher.scores)
-        assert not np.array_equal(kept[0], kept[1])
+    assert rows_without_timing(tmp_path / "stopped") == rows_without_timing(tmp_path / "whole")
