@@ -235,7 +235,8 @@ class Curriculum:
         if gate is None:
             new_students, ppo_metrics = train_students(None)
         else:
-            # A real branch: a batch the students skip costs no update (one seed per program).
+            # A real branch, so a batch the students skip costs no PPO pass (with one seed per
+            # program: under the seeds' vmap a cond runs both branches).
             skipped = nan_like(jax.eval_shape(train_students, None)[1])
             new_students, ppo_metrics = jax.lax.cond(gate, train_students,
                                                      lambda _: (students, skipped), None)
