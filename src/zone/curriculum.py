@@ -205,7 +205,7 @@ class Curriculum:
         train = jnp.ones((s,), jnp.bool_)
         # Whether the teacher trains: None when nothing can skip it (no masking in the program).
         teacher_indices, teacher_trained = everything, None
-        teacher_mask = jnp.ones((k,), jnp.bool_)
+        teacher_mask = self._teacher_mask(scores)
 
         # REJECT: the protagonist (and the teacher) keep the tasks in the zone, refilled to K.
         if self.zone.reject:
@@ -218,7 +218,7 @@ class Curriculum:
                 indices = indices.at[ANTAGONIST].set(kept)
                 train = train.at[ANTAGONIST].set(trained)
             if self.zone.filter_teacher:
-                teacher_indices, teacher_trained, teacher_mask = kept, trained, accept
+                teacher_indices, teacher_trained = kept, trained
                 zone_metrics["zone/teacher_trained"] = trained.astype(jnp.float32)
 
         # A replay teacher may keep the students off a batch (Robust PLR's new levels).
@@ -305,20 +305,19 @@ class Curriculum:
         """The per-task gradient norms of a (T, B) rollout. The per-task gradients of a batch
         are held at once, so a B larger than K is taken in batches of the largest size up to K
         that divides B, each normalised as an update's batch is. Returns ((B,), batch norm ())."""
-        b = trajectory.rewards.shape[1]
-        k = max(d for d in range(1, min(b, self.num_levels) + 1) if b % d == 0)
-        if b == k:
-            batch = ppo.make_batch(trajectory, end, self.ppo_config)
-            return scores_lib.gradient_norms(self._loss, params, batch, axis=1)
-
-        def split(x, axis):
-            x = jnp.moveaxis(x, axis, 0)
-            return jnp.moveaxis(x.reshape((b // k, k) + x.shape[1:]), 1, axis + 1)
-
         def one(chunk):
             part, part_end = chunk
             batch = ppo.make_batch(part, part_end, self.ppo_config)
             return scores_lib.gradient_norms(self._loss, params, batch, axis=1)
+
+        b = trajectory.rewards.shape[1]
+        k = max(d for d in range(1, min(b, self.num_levels) + 1) if b % d == 0)
+        if b == k:  # an update's own batch: no loop around it (XLA's CPU loops run slower)
+            return one((trajectory, end))
+
+        def split(x, axis):
+            x = jnp.moveaxis(x, axis, 0)
+            return jnp.moveaxis(x.reshape((b // k, k) + x.shape[1:]), 1, axis + 1)
 
         chunks = (jax.tree_util.tree_map(lambda x: split(x, 1), trajectory),
                   jax.tree_util.tree_map(lambda x: split(x, 0), end))
@@ -376,9 +375,15 @@ class Curriculum:
 
         scores = jax.lax.map(one, (jax.random.split(key, n // batch_size), chunks))
         scores = jax.tree_util.tree_map(lambda x: x.reshape((n,) + x.shape[2:]), scores)
-        mask = (scores.accept if self.zone.reject and self.zone.filter_teacher
-                else jnp.ones((n,), jnp.bool_))
-        return scores.replace(teacher_reward=self._teacher_reward(scores, None), teacher_mask=mask)
+        return scores.replace(teacher_reward=self._teacher_reward(scores, None),
+                              teacher_mask=self._teacher_mask(scores))
+
+    def _teacher_mask(self, scores: TaskScores) -> jax.Array:
+        """(K,) bool: the tasks the teacher learns from, REJECT's accepted ones where it filters
+        the teacher, else every one."""
+        if self.zone.reject and self.zone.filter_teacher:
+            return scores.accept
+        return jnp.ones(scores.regret.shape, jnp.bool_)
 
     # -- the pieces, each for one student (vmapped over the students) ------------------------
 

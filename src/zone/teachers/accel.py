@@ -13,6 +13,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from zone import tree, zpd
 from zone.envs.maze import mutations
 from zone.teachers.dr import DRConfig
 from zone.teachers.plr import MUTATE, NEW, REPLAY, PLRConfig, PLRState, PLRTeacher
@@ -27,9 +28,7 @@ class ACCELTeacher(PLRTeacher):
 
     def init(self, key: jax.Array) -> PLRState:
         state = super().init(key)
-        example = jax.tree_util.tree_map(lambda x: x[0], state.buffer.levels)
-        parents = jax.tree_util.tree_map(
-            lambda x: jnp.broadcast_to(x, (self.num_levels,) + x.shape), example)
+        parents = zpd.select(state.buffer.levels, jnp.zeros((self.num_levels,), jnp.int32))
         return state.replace(parents=parents, last_kind=jnp.int32(NEW))
 
     def choose_kind(self, key: jax.Array, state: PLRState) -> jax.Array:
@@ -48,7 +47,6 @@ class ACCELTeacher(PLRTeacher):
         next mutation's parents."""
         updated, metrics = super().update(key, state, proposal, scores)
         replay = proposal.kind == REPLAY
-        parents = jax.tree_util.tree_map(lambda new, old: jnp.where(replay, new, old),
-                                         proposal.levels, state.parents)
+        parents = tree.where(replay, proposal.levels, state.parents)
         metrics["mutated"] = (proposal.kind == MUTATE).astype(jnp.float32)
         return updated.replace(parents=parents, last_kind=proposal.kind), metrics

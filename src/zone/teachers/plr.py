@@ -31,6 +31,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from zone import scores as scores_lib
+from zone import tree, zpd
 from zone.envs.maze import mutations
 from zone.teachers import level_buffer
 from zone.teachers.dr import DomainRandomisation, DRConfig
@@ -102,8 +103,7 @@ class PLRTeacher:
 
     def candidates(self, key: jax.Array, state: PLRState, n: int) -> dict:
         """The levels each kind of update would play, {kind: (K, ...) levels}."""
-        return {NEW: jax.vmap(self.generator.sample_level, in_axes=(0, None))(
-            jax.random.split(key, n), ())}
+        return {NEW: self.generator.propose(key, (), n)[0]}
 
     def propose(self, key: jax.Array, state: PLRState, n: int):
         """This update's kind and its n levels: drawn from the buffer (REPLAY) or new. Every
@@ -114,11 +114,10 @@ class PLRTeacher:
         drawn, slots = level_buffer.sample(draw_key, state.buffer, n, self.config.temperature,
                                            self.config.staleness_coef)
         options = {**self.candidates(levels_key, state, n),
-                   REPLAY: jax.tree_util.tree_map(lambda x: x[slots], state.buffer.levels)}
+                   REPLAY: zpd.select(state.buffer.levels, slots)}
         levels = options[NEW]
         for option, option_levels in options.items():
-            levels = jax.tree_util.tree_map(
-                lambda a, b, option=option: jnp.where(kind == option, a, b), option_levels, levels)
+            levels = tree.where(kind == option, option_levels, levels)
         replay = kind == REPLAY
         best = jnp.where(replay, state.buffer.max_returns[slots], 0.0)
         return levels, PLRProposal(kind=kind, levels=levels, slots=slots, drawn=drawn,

@@ -25,6 +25,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from zone import scores as scores_lib
+from zone import zpd
 from zone.teachers.dr import DomainRandomisation, DRConfig
 
 
@@ -66,7 +67,7 @@ class SFLTeacher:
         self.from_buffer = round(num_levels * config.buffer_share)
 
     def random_levels(self, key: jax.Array, n: int):
-        return jax.vmap(self.generator.sample_level, in_axes=(0, None))(jax.random.split(key, n), ())
+        return self.generator.propose(key, (), n)[0]
 
     def init(self, key: jax.Array) -> SFLState:
         """Random levels, all valid, until the first refresh replaces them."""
@@ -80,7 +81,7 @@ class SFLTeacher:
         valid = state.valid | ~state.valid.any()
         slots = jax.random.categorical(draw_key, jnp.where(valid, 0.0, -jnp.inf),
                                        shape=(self.from_buffer,))
-        kept = jax.tree_util.tree_map(lambda x: x[slots], state.levels)
+        kept = zpd.select(state.levels, slots)
         new = self.random_levels(new_key, n - self.from_buffer)
         return jax.tree_util.tree_map(lambda a, b: jnp.concatenate([a, b]), kept, new), ()
 
@@ -102,7 +103,7 @@ class SFLTeacher:
         ranked = jnp.where(scores.teacher_mask, scores.teacher_reward, -jnp.inf)
         best = jnp.argsort(ranked)[-config.buffer_size:]
         learnable = scores_lib.learnability(scores.protagonist.solve_rate)
-        state = SFLState(levels=jax.tree_util.tree_map(lambda x: x[best], candidates),
+        state = SFLState(levels=zpd.select(candidates, best),
                          scores=scores.teacher_reward[best], valid=scores.teacher_mask[best])
         metrics = {
             "kept_learnability": learnable[best].mean(),
