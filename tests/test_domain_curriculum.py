@@ -258,6 +258,15 @@ def test_the_paper_preset_is_the_references_round():
     assert build_curriculum(config).num_steps == 999
 
 
+@pytest.mark.parametrize("name", ["paper", "cpu"])
+def test_grad_multiplies_on_the_dense_domains_and_adds_on_the_maze(name):
+    # The paper's Section 4: with dense rewards the teacher is paid regret x gradient norm.
+    for world in ("point-mass", "walker", "reach", "toss"):
+        config = replace_nested(preset(name, "paired", world), {"zone": "grad"})
+        assert build_curriculum(config).settings.grad_mode == "multiply"
+    assert preset(name, "paired").grad.mode == "add"
+
+
 @pytest.mark.parametrize("algo, zone, domains", [
     ("paired", "none", {}),
     ("paired", "reject", {}),

@@ -166,21 +166,21 @@ def paired_parts():
         num_walls=3, noise_dim=4, net=TeacherNetConfig(conv_filters=4, lstm_size=8, head_size=8),
         ppo=PPOConfig(epochs=1))))
 
-    def program(filter_antagonist: bool, filter_teacher: bool):
+    def program(filter_antagonist: bool, filter_teacher: bool, grad_signal: str = "task"):
         """update(state, mask): one PAIRED update whose REJECT criterion accepts ``mask``, with
         GRAD adding GRAD_WEIGHT * g to the regret; one compilation serves every mask."""
         def update(state, mask):
             zone = ZoneSettings(criterion=lambda scores: mask, reject=True,
                                 filter_antagonist=filter_antagonist,
                                 filter_teacher=filter_teacher, grad_mode="add",
-                                grad_weight=GRAD_WEIGHT)
+                                grad_weight=GRAD_WEIGHT, grad_signal=grad_signal)
             return Curriculum(base.env, teacher, base.net, config.ppo, K, antagonist=True,
                               zone=zone).update(state)
         return jax.jit(update)
 
     plain = Curriculum(base.env, teacher, base.net, config.ppo, K, antagonist=True)
     state = jax.jit(plain.init)(jax.random.PRNGKey(0))
-    return state, program(False, False), program(True, True)
+    return state, program(False, False), program(True, True), program(False, False, "update")
 
 
 MASKS = {"first_two": jnp.arange(K) < 2, "none": jnp.zeros(K, bool),
@@ -188,7 +188,7 @@ MASKS = {"first_two": jnp.arange(K) < 2, "none": jnp.zeros(K, bool),
 
 
 def test_reject_trains_protagonist_on_accepted_and_antagonist_on_everything(paired_parts):
-    state, full, _ = paired_parts
+    state, full, *_ = paired_parts
     out = {name: full(state, mask) for name, mask in MASKS.items()}
     prot = lambda s: s.protagonist.params
     anta = lambda s: student_at(s.students, 1).params
@@ -217,7 +217,7 @@ def test_reject_trains_protagonist_on_accepted_and_antagonist_on_everything(pair
 
 
 def test_reject_filters_antagonist_and_teacher_when_asked(paired_parts):
-    state, full, filtered = paired_parts
+    state, full, filtered, _ = paired_parts
     new, metrics, _ = filtered(state, MASKS["none"])
     assert float(metrics["zone/student_trained"]) == 0.0
     assert leaves_equal(new.students, state.students)            # neither student trains
@@ -246,7 +246,7 @@ def test_reject_filters_antagonist_and_teacher_when_asked(paired_parts):
 
 
 def test_grad_add_pays_the_teacher_regret_plus_weighted_grad_norms(paired_parts):
-    state, full, _ = paired_parts
+    state, full, *_ = paired_parts
     saw_positive_regret = False
     for _ in range(6):
         state, metrics, _ = full(state, MASKS["first_two"])
@@ -265,6 +265,37 @@ def test_grad_add_pays_the_teacher_regret_plus_weighted_grad_norms(paired_parts)
         np.testing.assert_allclose(float(metrics["teacher/reward"]), reward.mean(), rtol=1e-5)
         saw_positive_regret |= bool((seen_regret > 0).any())
     assert saw_positive_regret, "regret was 0 throughout: the regret term went untested"
+
+
+def test_grad_update_signal_pays_the_norm_of_the_protagonists_parameter_change(paired_parts):
+    state, *_, by_update = paired_parts
+    for name in ("first_two", "none"):
+        new, metrics, _ = by_update(state, MASKS[name])
+        change = np.sqrt(sum(np.sum((np.asarray(a, np.float64) - np.asarray(b, np.float64)) ** 2)
+                             for a, b in zip(jax.tree_util.tree_leaves(new.protagonist.params),
+                                             jax.tree_util.tree_leaves(state.protagonist.params))))
+        grad = np.asarray(metrics["teacher/seen_grad"])
+        np.testing.assert_allclose(grad, np.full(K, change), rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(float(metrics["zone/update_norm"]), change, rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(np.asarray(metrics["teacher/seen_reward"]),
+                                   np.asarray(metrics["teacher/seen_regret"]) + GRAD_WEIGHT * change,
+                                   rtol=1e-6, atol=1e-7)
+        if name == "none":      # nothing accepted: the protagonist did not move
+            assert change == 0.0
+        else:
+            assert change > 0.0
+            # the per-task norms are still logged for the diagnostics, and they differ per task
+            assert float(metrics["zone/grad_norm_max"]) > float(metrics["zone/grad_norm_mean"])
+
+
+def test_grad_update_signal_is_refused_where_it_has_no_update_to_read():
+    with pytest.raises(ValueError, match="--grad.signal update applies to GRAD"):
+        replace_nested(TrainConfig(), {"algo": "paired", "grad": {"signal": "update"}})
+    with pytest.raises(ValueError, match="--grad.signal update"):
+        replace_nested(TrainConfig(), {"algo": "plr", "zone": "grad", "grad": {"signal": "update"}})
+    config = replace_nested(TrainConfig(), {"algo": "paired", "zone": "grad",
+                                            "grad": {"signal": "update"}})
+    assert build_curriculum(config).zone.grad_signal == "update"
 
 
 # -- 5: the PAIRED teacher learns from the reward it is paid --------------------------------------

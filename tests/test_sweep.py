@@ -65,11 +65,39 @@ total_steps = 1000
     assert cells[3].config.zone == "reject+grad" and cells[4].config.algo == "grad-only"
 
 
+def test_a_cells_set_switches_only_its_own_cells_and_names_them(tmp_path):
+    spec = write(tmp_path, """
+preset = "cpu"
+cells = [
+  {algo = "paired", zone = ["reject", "grad"]},
+  {algo = "paired", zone = "reject", set = {"reject.filter_teacher" = false}},
+  {algo = "paired", set = {"ppo.bootstrap_time_limits" = true, "ppo.bootstrap_rollout_end" = true}},
+]
+[overrides]
+total_steps = 1000
+""")
+    cells = {c.name: c for c in load_spec(spec)}
+    assert list(cells) == [
+        "paired+reject", "paired+grad", "paired+reject__reject.filter_teacher=False",
+        "paired__ppo.bootstrap_time_limits=True__ppo.bootstrap_rollout_end=True"]
+    assert cells["paired+reject"].config.reject.filter_teacher
+    assert not cells["paired+reject__reject.filter_teacher=False"].config.reject.filter_teacher
+    boot = cells["paired__ppo.bootstrap_time_limits=True__ppo.bootstrap_rollout_end=True"].config
+    assert boot.ppo.bootstrap_time_limits and boot.ppo.bootstrap_rollout_end
+    assert not cells["paired+grad"].config.ppo.bootstrap_time_limits
+    assert all(c.config.total_steps == 1000 for c in cells.values())
+    assert cells["paired+reject__reject.filter_teacher=False"].overrides == {"reject.filter_teacher": False}
+
+
 @pytest.mark.parametrize("text,message", [
     ("preset = 'gpu'", "unknown preset"),
     ("sead = 3", "unknown key"),
     ("cells = [{algo = 'dr', zone = 'grad'}]", "does not apply"),
-    ("cells = [{algo = 'dr', lr = 1}]", "only algo and zone"),
+    ("cells = [{algo = 'dr', lr = 1}]", "only algo, zone and set"),
+    ("cells = [{algo = 'dr', set = 3}]", "set must be a table"),
+    ("cells = [{algo = 'dr', set = {ppo = {epochs = 2}}}]", "set must be a table"),
+    ("cells = [{algo = 'dr', set = {'ppo.epochs' = 2}}]\n[grid]\n'ppo.epochs' = [1]", "both give"),
+    ("cells = [{algo = 'dr', set = {'ppo.epoch' = 2}}]", "no field"),
     ("[overrides]\nppo.learning_rat = 1", "no field"),
     ("[grid]\nseed = 3", "non-empty list"),
     ("seeds = 'x'", "seeds"),
@@ -136,8 +164,8 @@ def test_a_failing_cell_is_reported_and_the_others_run(tmp_path):
 def test_experiment_specs_name_the_papers_five_variants():
     root = Path(__file__).resolve().parents[1] / "experiments"
     expected = ["paired", "paired+reject", "paired+grad", "paired+reject+grad", "grad-only"]
-    paper, cpu = load_spec(root / "paper.toml"), load_spec(root / "cpu.toml")
-    assert [c.name for c in paper] == expected == [c.name for c in cpu]
+    paper, cpu = load_spec(root / "paper" / "maze.toml"), load_spec(root / "cpu.toml")
+    assert [c.name for c in paper][:5] == expected == [c.name for c in cpu]
     assert all(c.seeds == tuple(range(10)) and c.config.total_steps == 250_000_000
                and c.config.num_levels == 32 and c.config.student.lstm_size == 256 for c in paper)
     assert all(c.config.num_levels == 16 and c.config.paired.net.lstm_size == 64 for c in cpu)
@@ -148,7 +176,7 @@ def test_the_replay_specs_cross_every_replay_teacher_with_every_zone_variant():
     crossed = [f"{algo}{'' if zone == 'none' else '+' + zone}"
                for algo in ("plr", "robust-plr", "accel", "sfl")
                for zone in ("none", "reject", "grad", "reject+grad")]
-    cpu, paper = load_spec(root / "replay-cpu.toml"), load_spec(root / "replay.toml")
+    cpu, paper = load_spec(root / "replay-cpu.toml"), load_spec(root / "paper" / "replay.toml")
     assert [c.name for c in cpu] == ["dr"] + crossed and [c.name for c in paper] == crossed
     assert all(c.seeds == (0, 1, 2) and c.config.num_levels == 16 for c in cpu)
     assert all(c.config.plr.capacity == 4000 and c.seeds == tuple(range(10)) for c in paper)

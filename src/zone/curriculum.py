@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Literal, Optional
 
 import jax
 import jax.numpy as jnp
@@ -117,6 +117,10 @@ class ZoneSettings:
     grad_mode: GRAD's reward combination (``zpd.teacher_reward``: add, multiply, grad_only);
         None is no GRAD.
     grad_weight: lambda in ``regret + lambda * g``.
+    grad_signal: what g is: ``task``, each task's gradient norm at the parameters before the
+        update (the paper's GRAD); ``update``, the norm of the protagonist's actual parameter
+        change in the update, ||delta theta||, the same for every task of the batch (Algorithm 1
+        passes delta theta to the teacher). It is 0 for an update the protagonist skips.
     grad_norms: compute the per-task gradient norms for the diagnostics even without GRAD.
     """
 
@@ -127,6 +131,7 @@ class ZoneSettings:
     filter_teacher: bool = True
     grad_mode: Optional[zpd.GradMode] = None
     grad_weight: float = 1.0
+    grad_signal: Literal["task", "update"] = "task"
     grad_norms: bool = True
 
     def __post_init__(self):
@@ -246,6 +251,11 @@ class Curriculum:
         else:
             students = new_students
 
+        if self.zone.grad_mode is not None and self.zone.grad_signal == "update":
+            change = update_norm(students.params, state.students.params)[PROTAGONIST]
+            scores = scores.replace(grad_norms=jnp.full((k,), change))
+            zone_metrics["zone/update_norm"] = change
+
         # Train the teacher, with GRAD's reward (or level score) where it is on.
         scores = scores.replace(teacher_reward=self._teacher_reward(scores, proposal),
                                 teacher_indices=teacher_indices, teacher_mask=teacher_mask)
@@ -289,7 +299,7 @@ class Curriculum:
 
         metrics = {}
         # GRAD's scores: how far each task alone would move the protagonist.
-        if self.zone.grad_mode is not None or self.zone.grad_norms:
+        if (self.zone.grad_mode is not None and self.zone.grad_signal == "task") or self.zone.grad_norms:
             grad_norms, batch_grad_norm = self._grad_norms(params, trajectory, end)
             scores = scores.replace(grad_norms=grad_norms)
             metrics.update({"zone/grad_norm_mean": grad_norms.mean(),
@@ -420,6 +430,15 @@ def run_updates(update: Callable, state, num_updates: int):
 
     state, (metrics, tasks) = jax.lax.scan(body, state, None, length=num_updates)
     return state, metrics, jax.tree_util.tree_map(lambda x: x[-1], tasks)
+
+
+def update_norm(new_params, old_params) -> jax.Array:
+    """(S,) the L2 norm of each student's parameter change, over every leaf of ``params``
+    (leaves with a leading student axis S)."""
+    squares = jax.tree_util.tree_map(
+        lambda a, b: jnp.sum(jnp.square(a - b).reshape(a.shape[0], -1), axis=1),
+        new_params, old_params)
+    return jnp.sqrt(sum(jax.tree_util.tree_leaves(squares)))
 
 
 def nan_like(metrics: dict) -> dict:

@@ -73,6 +73,10 @@ class GradConfig:
 
     mode: Literal["add", "multiply"] = "add"
     weight: float = 1.0
+    signal: Literal["task", "update"] = "task"
+    """g: each task's gradient norm at the parameters before the update (the paper's), or the
+    norm of the protagonist's actual parameter change in the update, ||delta theta||, one value
+    for the whole batch (PAIRED and GRAD-only on the maze)"""
     log_norms: Literal["auto", "on", "off"] = "auto"
 
 
@@ -224,6 +228,10 @@ class TrainConfig:
                              f"choose one of {', '.join(allowed)}")
         if self.reject.criterion == "regret" and not self.has_antagonist:
             raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
+        if self.grad.signal == "update" and (self.algo not in ("paired", "grad-only")
+                                             or self.world != "maze" or not self.uses_grad):
+            raise ValueError("--grad.signal update applies to GRAD with PAIRED's teacher on the "
+                             "maze (--algo paired --zone grad|reject+grad, or --algo grad-only)")
         if self.uses_reject and self.criterion is None:
             raise ValueError("--zone reject scores each level by the episodes played on it, but with "
                              "--dr.new-level-per-episode every episode is on a new level; add "
@@ -328,8 +336,10 @@ REFERENCE_WORLD_SETTINGS: dict[str, dict] = {
 
 # CuSP's runs on its goal domains (config/train.yaml): one goal per round, 10,000 rounds
 # (num_steps), evaluation every 10 rounds (eval_every), checkpoints every 100 (save_every).
+# GRAD multiplies there: the paper's form for dense rewards, whose regret is often negative and
+# small beside the gradient norm (its Section 4).
 DOMAIN_REFERENCE = {"num_levels": 1, "rounds": 10_000, "eval": {"every": 10},
-                    "checkpoint_every": 100, "images_every": 100}
+                    "checkpoint_every": 100, "images_every": 100, "grad": {"mode": "multiply"}}
 REFERENCE_WORLD_SETTINGS.update({name: DOMAIN_REFERENCE for name in DOMAIN_WORLDS})
 
 PRESETS: dict[str, dict] = {

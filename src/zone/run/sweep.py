@@ -9,11 +9,16 @@ A spec is a TOML file:
       {algo = "paired", zone = ["none", "reject", "grad", "reject+grad"]},
       {algo = "grad-only"},
       {algo = ["plr", "accel"], zone = ["none", "reject+grad"]},
+      {algo = "paired", zone = "reject", set = {"reject.filter_teacher" = false}},
     ]
     [overrides]                       # applied to every cell (dotted keys for nested fields)
     total_steps = 5_000_000
     [grid]                            # each key a list: one cell per combination
     "ppo.learning_rate" = [1e-4, 3e-4]
+
+An entry's ``set`` changes its own cells only (dotted keys, as in ``[overrides]``, applied after
+them); like a grid value it is part of the cells' names (``paired+reject__reject.filter_teacher=
+False``), so a switched cell never shares a folder with the plain one.
 
 Backends: ``run_local`` trains the cells one after another on this machine; ``run_ray`` makes
 each unfinished cell a Ray task on an existing cluster (every node must see the output folder,
@@ -92,13 +97,19 @@ def load_spec(path: Path) -> list[Cell]:
     cells = []
     for n, entry in enumerate(entries):
         where = f"{path} cells[{n}]"
-        if set(entry) - {"algo", "zone"}:
-            raise ValueError(f"{where}: only algo and zone may be given, got {sorted(entry)}")
+        if set(entry) - {"algo", "zone", "set"}:
+            raise ValueError(f"{where}: only algo, zone and set may be given, got {sorted(entry)}")
+        switches = entry.get("set", {})
+        if not isinstance(switches, dict) or any(isinstance(v, dict) for v in switches.values()):
+            raise ValueError(f"{where}: set must be a table of dotted keys, got {switches!r}")
+        clash = sorted(set(switches) & set(grid))
+        if clash:
+            raise ValueError(f"{where}: set and [grid] both give {', '.join(clash)}")
         zones, algos = entry.get("zone", "none"), entry.get("algo", "dr")
         for algo, zone in itertools.product(algos if isinstance(algos, list) else [algos],
                                             zones if isinstance(zones, list) else [zones]):
             for combo in itertools.product(*grid.values()):
-                chosen = dict(zip(grid, combo))
+                chosen = {**switches, **dict(zip(grid, combo))}
                 try:
                     chosen_changes = _nested(chosen, where)
                     world = config_lib.merge(overrides, chosen_changes).get("world")

@@ -68,7 +68,8 @@ def build_curriculum(config: TrainConfig):
         criterion=_criterion(criterion, reject) if criterion else None,
         reject=config.uses_reject, train_when_all_rejected=reject.train_when_all_rejected,
         filter_antagonist=reject.filter_antagonist, filter_teacher=reject.filter_teacher,
-        grad_norms=config.logs_grad_norms, grad_weight=config.grad.weight)
+        grad_norms=config.logs_grad_norms, grad_weight=config.grad.weight,
+        grad_signal=config.grad.signal)
     if config.uses_grad:
         mode = teacher_info.grad_mode or config.grad.mode
         settings = dataclasses.replace(settings, grad_mode=mode)
