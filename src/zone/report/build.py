@@ -294,10 +294,17 @@ def last_quarter_mean(values: np.ndarray) -> float:
     return float(np.mean(values[-count:]))
 
 
+def all_evaluations_mean(values: np.ndarray) -> float:
+    """The mean of all a run's evaluations: the area under its learning curve over the
+    evaluation points, which separates variants that reach the same end at different speeds."""
+    return float(np.mean(values))
+
+
 # What the tables give of each seed's evaluations, one row per entry.
 SCORES: dict[str, Callable[[np.ndarray], float]] = {
     "final evaluation": final_value,
     "mean of the last quarter of evaluations": last_quarter_mean,
+    "mean of all evaluations": all_evaluations_mean,
 }
 
 
@@ -555,13 +562,17 @@ def build_report(dirs: list[Path], out: Path) -> Path:
         raise ValueError("no run to report: "
                          + "; ".join(f"{s.path}: {s.reason}" for s in skipped))
     groups = group_runs(runs)
-    title, *body = page_parts(groups, out)
+    (title, *body), tables = page_parts(groups, out)
+    from zone.report.tables import TABLES_NAME, markdown_page
+    write_atomic(out / TABLES_NAME, markdown_page(
+        f"zone report: tables ({', '.join(str(d) for d in dirs)})", tables).encode())
     return _write_page(out, [title, *notes(groups, skipped), *body])
 
 
-def page_parts(groups: list[Group], out: Path) -> list[str]:
-    """The page's parts (HTML strings, the title first) of the kind the runs need: the goal
-    domains', the goal worlds' or the mazes'."""
+def page_parts(groups: list[Group], out: Path) -> tuple[list[str], list]:
+    """The page's parts (HTML strings, the title first) of the kind the runs need, the goal
+    domains', the goal worlds' or the mazes', and its comparison tables
+    (``zone.report.tables.Table``), which the page shows and ``OUT/tables.md`` repeats."""
     from zone.report.domain_page import domain_page, is_domain_report  # it imports this module
     if is_domain_report(groups):
         return domain_page(groups, out)
@@ -574,8 +585,9 @@ def page_parts(groups: list[Group], out: Path) -> list[str]:
     return maze_page(groups, out)
 
 
-def maze_page(groups: list[Group], out: Path) -> list[str]:
-    """The page's parts for maze groups."""
+def maze_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
+    """The page's parts for maze groups, and its comparison tables."""
+    from zone.report.tables import early_share, held_out_tables, html_table, training_tables, whole_run
     figures = make_figures(groups, out)
     names = [g.name for g in groups]
     mazes = common_mazes(groups)
@@ -606,6 +618,14 @@ def maze_page(groups: list[Group], out: Path) -> list[str]:
     parts.append("<h2>Final held-out solve rate</h2>" + score_table(groups, mazes, solve_rates))
     parts.append("<h2>Aggregate over mazes</h2>"
                  + score_table(groups, ["IQM solve rate", "P(improvement over base)"], aggregate))
+    tables = held_out_tables(groups, keys, "held-out solve rate") + training_tables(groups, [
+        ("rejection rate, mean over all updates (Figure 5b)", "zone/rejection_rate", whole_run),
+        ("per-task gradient norm, mean over all updates (Figure 5c)", "zone/grad_norm_mean",
+         whole_run),
+        (f"wall fraction, mean over the first {EARLY_SHARE:.0%} of updates (Figure 5a)",
+         "teacher/wall_fraction", early_share)])
+    parts.append("<h2>Every variant against every other</h2>"
+                 + "".join(html_table(t) for t in tables))
 
     parts.append("<h2>Generated levels over training (Table 1)</h2>")
     for group in groups:
@@ -624,7 +644,7 @@ def maze_page(groups: list[Group], out: Path) -> list[str]:
                 f"</figcaption></figure>" for p in gifs))
 
     parts.append(runs_table(groups))
-    return parts
+    return parts, tables
 
 
 def runs_table(groups: list[Group]) -> str:

@@ -173,8 +173,20 @@ def _goal_pictures(groups: list[Group]) -> list[str]:
     return parts or ["<p>No goal pictures yet.</p>"]
 
 
-def domain_section(domain: str, groups: list[Group], out: Path) -> list[str]:
-    """One domain's part of the page."""
+def domain_tables(domain: str, groups: list[Group]) -> list:
+    """One domain's comparison tables: out-of-domain success and return, every variant against
+    every other, and the ZONE diagnostics over all rounds."""
+    from zone.report.tables import held_out_tables, training_tables, whole_run
+    return (held_out_tables(groups, [OOD_SUCCESS], f"{domain}: OOD success")
+            + held_out_tables(groups, [OOD_RETURN], f"{domain}: OOD return")
+            + training_tables(groups, [
+                (f"{domain}: rejection rate, mean over all rounds (Figure 6)", REJECTION, whole_run),
+                (f"{domain}: gradient norm, mean over all rounds (Figure 6)", GRAD_NORM, whole_run)]))
+
+
+def domain_section(domain: str, groups: list[Group], out: Path, tables: list) -> list[str]:
+    """One domain's part of the page, with its comparison ``tables``."""
+    from zone.report.tables import html_table
     figures = domain_figures(domain, groups, out)
     return [f"<h2 id='{html.escape(domain)}'>{html.escape(domain)}</h2>",
             "<h3>Out-of-domain success over training (Figures 3 and 4)</h3>"
@@ -186,13 +198,14 @@ def domain_section(domain: str, groups: list[Group], out: Path) -> list[str]:
             "<h3>Rejection rate and gradient norm (Figures 6 and 7)</h3>"
             + _img(figures["zone"], f"{domain} ZONE diagnostics"),
             "<h3>Final out-of-domain scores</h3>" + final_table(groups),
+            "<h3>Every variant against every other</h3>" + "".join(html_table(t) for t in tables),
             "<h3>The teacher's goals over the domain (green box: the teacher's; grey: the test "
             "region)</h3>", *_goal_pictures(groups)]
 
 
-def domain_page(groups: list[Group], out: Path) -> list[str]:
+def domain_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
     """The page's parts (HTML strings) for goal-domain groups: one section per domain, then
-    every run."""
+    every run; and the comparison tables of every domain."""
     out = Path(out)
     sections = by_domain(groups)
     parts = [f"<h1>zone report: goal domains</h1><p>Domains: "
@@ -202,7 +215,10 @@ def domain_page(groups: list[Group], out: Path) -> list[str]:
              f"domain's out-of-domain (in-domain) test cases. Intervals are 95% percentile "
              f"bootstrap intervals over seeds; IQM and probability of improvement are computed "
              f"as the rliable library does (<code>zone.report.stats</code>).</p>"]
+    tables = []
     for domain, domain_groups in sections.items():
-        parts.extend(domain_section(domain, domain_groups, out))
+        domain_table_list = domain_tables(domain, domain_groups)
+        tables += domain_table_list
+        parts.extend(domain_section(domain, domain_groups, out, domain_table_list))
     parts.append(runs_table([g for domain_groups in sections.values() for g in domain_groups]))
-    return parts
+    return parts, tables

@@ -17,6 +17,7 @@ from zone.report.build import (SMOOTHING, Group, _band_plot, _figure_files, _img
                                score_table, seed_scores, three_points)
 
 COVERAGE = "eval/coverage"
+REJECTION = "zone/rejection_rate"
 
 
 def _curves(groups: list[Group], out: Path) -> Path:
@@ -31,7 +32,7 @@ def _curves(groups: list[Group], out: Path) -> Path:
     axes[0].set_title("coverage of the evaluation grid")
     axes[0].set_ylabel("coverage")
     axes[0].set_ylim(-0.02, 1.02)
-    _band_plot(axes[1], groups, "zone/rejection_rate", colours, SMOOTHING)
+    _band_plot(axes[1], groups, REJECTION, colours, SMOOTHING)
     axes[1].set_title(f"share of the usable goals outside the zone (running mean over {SMOOTHING})")
     for ax in axes:
         ax.set_xlabel("environment steps (student)")
@@ -60,8 +61,9 @@ def _heat_map(group: Group, out: Path) -> Path | None:
     return _figure_files(fig, out, f"heat_{group.name}")
 
 
-def goal_page(groups: list[Group], out: Path) -> list[str]:
-    """The page's parts (HTML strings) for goal-world groups."""
+def goal_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
+    """The page's parts (HTML strings) for goal-world groups, and its comparison tables."""
+    from zone.report.tables import held_out_tables, html_table, training_tables, whole_run
     names = [g.name for g in groups]
     curves = _curves(groups, out)
     parts = [f"<h1>zone report: goal worlds</h1><p>{len(groups)} variants, "
@@ -85,6 +87,10 @@ def goal_page(groups: list[Group], out: Path) -> list[str]:
 
     parts.append("<h2>Final coverage</h2>" + score_table(
         groups, ["coverage", "IQM", "P(improvement over base)"], coverage))
+    tables = held_out_tables(groups, [COVERAGE], "coverage") + training_tables(groups, [
+        ("rejection rate, mean over all updates (Figure 7)", REJECTION, whole_run)])
+    parts.append("<h2>Every variant against every other</h2>"
+                 + "".join(html_table(t) for t in tables))
 
     parts.append("<h2>Generated goals over training, coloured by label</h2>")
     for group in groups:
@@ -101,4 +107,4 @@ def goal_page(groups: list[Group], out: Path) -> list[str]:
             parts.append(f"<h3>{html.escape(group.name)} (seed {group.runs[0].seed})</h3>" + "".join(
                 f"<figure class='levels'>{_img(p, p.stem)}</figure>" for p in pictures))
     parts.append(runs_table(groups))
-    return parts
+    return parts, tables
