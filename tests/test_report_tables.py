@@ -49,9 +49,9 @@ def test_pairwise_probability_of_improvement_by_hand():
     assert [row[0] for row in aggregate.rows] == ["A", "B"]       # the empty group is left out
     assert pairwise.headers == ("row \\ column", "A", "B")
     assert pairwise.rows[0][1] == "-" and pairwise.rows[1][2] == "-"
-    assert pairwise.rows[0][2].startswith("0.88 [") and pairwise.rows[1][1].startswith("0.12 [")
+    assert pairwise.rows[0][2].startswith("0.875 [") and pairwise.rows[1][1].startswith("0.125 [")
     # The IQM of two scores keeps both (int(0.25 * 2) = 0 dropped each side).
-    assert aggregate.rows[0][1].startswith("0.70 [") and aggregate.rows[0][2] == "2"
+    assert aggregate.rows[0][1].startswith("0.700 [") and aggregate.rows[0][2] == "2"
 
 
 def test_a_single_seed_gets_no_probability():
@@ -91,18 +91,18 @@ def test_the_maze_report_compares_every_variant_and_writes_tables_md(tmp_path):
 
     # rows and columns in the groups' order: paired, paired+reject
     assert pairwise_row(tables, "held-out solve rate, mean of all evaluations", "paired+reject") == [
-        "1.00 [1.00, 1.00]", "-"]
+        "1.000 [1.000, 1.000]", "-"]
     assert pairwise_row(tables, "held-out solve rate, final evaluation", "paired") == [
-        "-", "0.00 [0.00, 0.00]"]
+        "-", "0.000 [0.000, 0.000]"]
     assert pairwise_row(tables, "rejection rate, mean over all updates (Figure 5b)", "paired") == [
-        "-", "1.00 [1.00, 1.00]"]
+        "-", "1.000 [1.000, 1.000]"]
     # The first 10% of 20 updates is the first 2: walls 0.1 against 0.4.
     walls = "wall fraction, mean over the first 10% of updates (Figure 5a)"
-    assert pairwise_row(tables, walls, "paired+reject") == ["1.00 [1.00, 1.00]", "-"]
-    assert re.search(rf"## {re.escape(walls)}: IQM.*?\| paired \| 0\.10 \[0\.10, 0\.10\] \| 3 \|",
+    assert pairwise_row(tables, walls, "paired+reject") == ["1.000 [1.000, 1.000]", "-"]
+    assert re.search(rf"## {re.escape(walls)}: IQM.*?\| paired \| 0\.100 \[0\.100, 0\.100\] \| 3 \|",
                      tables, re.S)
     # The mean of all evaluations (0.55 for paired+reject) is a row of the page's tables too.
     assert "mean of all evaluations" in page
-    assert re.search(r"\| paired\+reject \| 0\.55 \[0\.55, 0\.55\] \| 3 \|", tables)
+    assert re.search(r"\| paired\+reject \| 0\.550 \[0\.550, 0\.550\] \| 3 \|", tables)
     # The page shows the same tables.
-    assert "Every variant against every other" in page and "0.55 [0.55, 0.55]" in page
+    assert "Every variant against every other" in page and "0.550 [0.550, 0.550]" in page

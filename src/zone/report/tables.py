@@ -23,7 +23,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from zone.report.build import (EARLY_SHARE, MIN_SEEDS, SCORES, SINGLE_SEED, Group,
-                               improvement_ci, interval_text, iqm_ci, score_matrix, series)
+                               improvement_ci, iqm_ci, score_matrix, series)
 
 TABLES_NAME = "tables.md"
 
@@ -38,10 +38,14 @@ class Table:
 
 
 def text(numbers) -> str:
-    """(value, low, high) as ``interval_text``; a text as it is; None as a dash."""
+    """(value, low, high) as "v [low, high]" to three decimals (held-out rates near 0 need the
+    third), "v (n = 1)" without an interval; a text as it is; None as a dash."""
     if numbers is None:
         return "-"
-    return numbers if isinstance(numbers, str) else interval_text(numbers)
+    if isinstance(numbers, str):
+        return numbers
+    value, low, high = numbers
+    return f"{value:.3f} (n = 1)" if low is None else f"{value:.3f} [{low:.3f}, {high:.3f}]"
 
 
 def html_table(table: Table) -> str:
