@@ -85,6 +85,10 @@ def test_the_maze_ant_with_reject_trains_end_to_end(tmp_path):
     assert all("zone/student_trained" in r for r in rows_of(tmp_path / "run"))
 
 
+# About 100 s (three runs, the MLP baseline's L-BFGS compiled): behind the slow marker to keep the
+# default suite near its budget. The default suite keeps the maze ant end to end (below), the
+# native backend's bit-for-bit steps (test_ant.py) and the goal loop's resume (the point maze).
+@pytest.mark.slow
 def test_the_free_ant_trains_end_to_end_and_resumes_exactly(tmp_path):
     # Resuming recomputes update 2 from update 1's checkpoint, and the short run's update 1 is a
     # second computation of the first run's: equal rows show both determinism and resume.
