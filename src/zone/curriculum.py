@@ -35,6 +35,7 @@ from typing import Any, Callable, Literal, Optional
 
 import jax
 import jax.numpy as jnp
+import optax
 from flax import struct
 from flax.training.train_state import TrainState
 
@@ -73,7 +74,8 @@ class TaskScores:
     regret (K,): antagonist's best return minus protagonist's mean return (zeros without an
     antagonist); positive_value_loss, mean_value (K,): the protagonist's positive value loss and
     episode-averaged value (``zone.scores``: what PLR's scores are made of); grad_norms (K,) or
-    None: the protagonist's per-task gradient norms; accept (K,) bool: the criterion's mask;
+    None: the protagonist's per-task gradient norms (under ``grad_signal="update"``, once the
+    students have trained, the update's ||delta theta|| for every task); accept (K,) bool: the criterion's mask;
     teacher_reward (K,): what the teacher is paid per task (a replay teacher: each level's
     score); teacher_indices (K,): the tasks the teacher learns from, refilled to K as REJECT
     refills, and teacher_mask (K,) bool the same set as a mask (all True unless REJECT filters
@@ -137,6 +139,12 @@ class ZoneSettings:
     def __post_init__(self):
         if self.reject and self.criterion is None:
             raise ValueError("REJECT needs a difficulty criterion")
+
+    @property
+    def needs_task_norms(self) -> bool:
+        """Whether an update computes the per-task gradient norms: GRAD pays them, or the
+        diagnostics log them."""
+        return (self.grad_mode is not None and self.grad_signal == "task") or self.grad_norms
 
 
 class Curriculum:
@@ -252,7 +260,8 @@ class Curriculum:
             students = new_students
 
         if self.zone.grad_mode is not None and self.zone.grad_signal == "update":
-            change = update_norm(students.params, state.students.params)[PROTAGONIST]
+            change = optax.global_norm(jax.tree_util.tree_map(
+                jnp.subtract, student_at(students, PROTAGONIST).params, state.protagonist.params))
             scores = scores.replace(grad_norms=jnp.full((k,), change))
             zone_metrics["zone/update_norm"] = change
 
@@ -299,7 +308,7 @@ class Curriculum:
 
         metrics = {}
         # GRAD's scores: how far each task alone would move the protagonist.
-        if (self.zone.grad_mode is not None and self.zone.grad_signal == "task") or self.zone.grad_norms:
+        if self.zone.needs_task_norms:
             grad_norms, batch_grad_norm = self._grad_norms(params, trajectory, end)
             scores = scores.replace(grad_norms=grad_norms)
             metrics.update({"zone/grad_norm_mean": grad_norms.mean(),
@@ -430,15 +439,6 @@ def run_updates(update: Callable, state, num_updates: int):
 
     state, (metrics, tasks) = jax.lax.scan(body, state, None, length=num_updates)
     return state, metrics, jax.tree_util.tree_map(lambda x: x[-1], tasks)
-
-
-def update_norm(new_params, old_params) -> jax.Array:
-    """(S,) the L2 norm of each student's parameter change, over every leaf of ``params``
-    (leaves with a leading student axis S)."""
-    squares = jax.tree_util.tree_map(
-        lambda a, b: jnp.sum(jnp.square(a - b).reshape(a.shape[0], -1), axis=1),
-        new_params, old_params)
-    return jnp.sqrt(sum(jax.tree_util.tree_leaves(squares)))
 
 
 def nan_like(metrics: dict) -> dict:
