@@ -31,6 +31,7 @@ from zone.report import stats
 from zone.run.files import CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME, write_atomic
 
 EARLY_SHARE = 0.1     # "the first 10% of training" of the paper's Figure 5a
+WALL_BINS = 30        # bins of the early-walls histogram, over the values' own range
 # The paper's colours: the base algorithm black, REJECT red, GRAD blue, REJECT+GRAD purple.
 PAPER_COLOURS = {"": "black", "+reject": "tab:red", "+grad": "tab:blue",
                  "+reject+grad": "tab:purple", "grad-only": "tab:green"}
@@ -447,14 +448,21 @@ def make_figures(groups: list[Group], out: Path) -> dict[str, Path]:
     figures["zone"] = _figure_files(fig, out, "zone")
 
     fig, ax = plt.subplots(figsize=(5.5, 3.4), layout="constrained")
+    early = {}
     for group in groups:
-        early = []
+        values = []
         for run in group.runs:
             _, walls = series(run, "teacher/wall_fraction")
-            early.extend(walls[:max(1, int(EARLY_SHARE * len(walls)))])
-        if early:
-            ax.hist(early, bins=20, range=(0, 1), alpha=0.5, label=group.name,
-                    color=colours[group.name])
+            values.extend(walls[:max(1, int(EARLY_SHARE * len(walls)))])
+        if values:
+            early[group.name] = values
+    if early:
+        # One set of bins over the values' own range, so that variants a few walls apart
+        # still land in different bins; outlines, so that every variant stays visible.
+        edges = np.histogram_bin_edges(np.concatenate(list(early.values())), bins=WALL_BINS)
+        for name, values in early.items():
+            ax.hist(values, bins=edges, histtype="step", linewidth=1.5, label=name,
+                    color=colours[name])
     ax.set_xlabel("wall fraction of the generated levels (batch mean per update)")
     ax.set_ylabel("updates")
     ax.set_title(f"Walls in the first {EARLY_SHARE:.0%} of training")
