@@ -270,7 +270,8 @@ def test_grad_multiplies_on_the_dense_domains_and_adds_on_the_maze(name):
 @pytest.mark.parametrize("algo, zone, domains", [
     ("paired", "none", {}),
     ("paired", "reject", {}),
-    ("paired", "grad", {}),
+    # GRAD alone is in REJECT+GRAD's run (below), so it waits for `-m slow` (the suite's budget).
+    pytest.param("paired", "grad", {}, marks=pytest.mark.slow),
     ("paired", "reject+grad", {"difficulty": "return", "utility": "success"}),
     ("grad-only", "none", {}),
 ])

@@ -345,10 +345,14 @@ def test_paired_teacher_learns_to_put_the_goal_top_left():
 VARIANTS = [("dr", "none"), ("dr", "reject"), ("paired", "none"), ("paired", "reject"),
             ("paired", "grad"), ("paired", "reject+grad"), ("grad-only", "none"),
             ("grad-only", "reject")]
+# REJECT+GRAD runs both halves' code, so the halves alone wait for `-m slow` (the suite's budget).
+COVERED_BY_BOTH = {("paired", "reject"), ("paired", "grad"), ("grad-only", "none")}
 UPDATES = 2
 
 
-@pytest.mark.parametrize("algo,zone", VARIANTS, ids=[f"{a}+{z}" for a, z in VARIANTS])
+@pytest.mark.parametrize("algo,zone", [
+    pytest.param(a, z, id=f"{a}+{z}", marks=[pytest.mark.slow] if (a, z) in COVERED_BY_BOTH else [])
+    for a, z in VARIANTS])
 def test_variant_end_to_end(algo, zone, tmp_path):
     config = replace_nested(TrainConfig(), {
         "algo": algo, "zone": zone, "total_steps": K * 16 * UPDATES, "num_levels": K,

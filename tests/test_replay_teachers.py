@@ -212,7 +212,15 @@ def test_the_scores_library_on_hand_worked_values():
                                [0.75, -0.25])
 
 
-@pytest.mark.parametrize("algo, zone", list(itertools.product(REPLAY_TEACHERS, registry.ZONES)))
+def in_default_run(algo: str, zone: str) -> bool:
+    """Every teacher alone and with REJECT+GRAD (both halves' code), and the halves alone on one
+    teacher; the rest of the cross waits for `-m slow` (the suite's budget)."""
+    return zone in ("none", "reject+grad") or algo == "robust-plr"
+
+
+@pytest.mark.parametrize("algo, zone", [
+    pytest.param(algo, zone, marks=[] if in_default_run(algo, zone) else [pytest.mark.slow])
+    for algo, zone in itertools.product(REPLAY_TEACHERS, registry.ZONES)])
 def test_every_replay_teacher_runs_with_every_zone_variant(algo, zone):
     curriculum = build_curriculum(small(algo, zone))
     state = curriculum.init(jax.random.PRNGKey(0))
@@ -258,7 +266,9 @@ def rows_without_timing(run_dir):
             for row in MetricsLog(run_dir / "metrics.jsonl").read()]
 
 
-@pytest.mark.parametrize("algo", ["accel", "sfl"])
+# SFL's case holds a refreshed set and a buffer; ACCEL's full buffer is the same checkpointed
+# leaf, so it waits for `-m slow` (the suite's budget).
+@pytest.mark.parametrize("algo", [pytest.param("accel", marks=pytest.mark.slow), "sfl"])
 def test_a_run_with_a_full_buffer_resumes_to_identical_metrics(algo, tmp_path):
     """ACCEL's full buffer and SFL's refreshed set (a refresh is due at the update the run
     stops at) come back from a checkpoint exactly."""

@@ -41,7 +41,10 @@ def assert_rows_close(a, b):
                 np.testing.assert_allclose(x[k], y[k], rtol=1e-4, atol=1e-5, err_msg=k)
 
 
-@pytest.mark.parametrize("algo,zone", [("dr", "reject"), ("paired", "reject+grad")])
+# PAIRED+REJECT+GRAD holds DR+REJECT's case (a vmapped REJECT refill) and more, so DR's waits for
+# `-m slow` (the suite's budget).
+@pytest.mark.parametrize("algo,zone", [pytest.param("dr", "reject", marks=pytest.mark.slow),
+                                       ("paired", "reject+grad")])
 def test_each_seed_matches_the_seed_run_alone(tmp_path, algo, zone):
     config = tiny(algo, zone)
     Trainer(config, tmp_path / "together", progress=False, seeds=(3, 5)).run()
