@@ -345,13 +345,14 @@ def test_paired_teacher_learns_to_put_the_goal_top_left():
 VARIANTS = [("dr", "none"), ("dr", "reject"), ("paired", "none"), ("paired", "reject"),
             ("paired", "grad"), ("paired", "reject+grad"), ("grad-only", "none"),
             ("grad-only", "reject")]
-# REJECT+GRAD runs both halves' code, so the halves alone wait for `-m slow` (the suite's budget).
-COVERED_BY_BOTH = {("paired", "reject"), ("paired", "grad"), ("grad-only", "none")}
+# Run by another default case, so they wait for `-m slow` (the suite's budget): PAIRED+REJECT+GRAD
+# runs both halves' code, GRAD-only+REJECT runs GRAD-only's.
+COVERED_ELSEWHERE = {("paired", "reject"), ("paired", "grad"), ("grad-only", "none")}
 UPDATES = 2
 
 
 @pytest.mark.parametrize("algo,zone", [
-    pytest.param(a, z, id=f"{a}+{z}", marks=[pytest.mark.slow] if (a, z) in COVERED_BY_BOTH else [])
+    pytest.param(a, z, id=f"{a}+{z}", marks=[pytest.mark.slow] if (a, z) in COVERED_ELSEWHERE else [])
     for a, z in VARIANTS])
 def test_variant_end_to_end(algo, zone, tmp_path):
     config = replace_nested(TrainConfig(), {

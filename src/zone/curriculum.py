@@ -75,7 +75,8 @@ class TaskScores:
     antagonist); positive_value_loss, mean_value (K,): the protagonist's positive value loss and
     episode-averaged value (``zone.scores``: what PLR's scores are made of); grad_norms (K,) or
     None: the protagonist's per-task gradient norms (under ``grad_signal="update"``, once the
-    students have trained, the update's ||delta theta|| for every task); accept (K,) bool: the criterion's mask;
+    students have trained, the update's ||delta theta|| for every task); accept (K,) bool: the
+    criterion's mask;
     teacher_reward (K,): what the teacher is paid per task (a replay teacher: each level's
     score); teacher_indices (K,): the tasks the teacher learns from, refilled to K as REJECT
     refills, and teacher_mask (K,) bool the same set as a mask (all True unless REJECT filters
