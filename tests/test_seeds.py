@@ -3,12 +3,13 @@ seed gets a run directory laid out like a single-seed run, and a killed run resu
 
 import json
 
+import jax
 import numpy as np
 import pytest
 
 from zone.run.config import TrainConfig, parse_seeds, replace_nested
 from zone.run.files import CHECKPOINT_NAME, CheckpointError, MetricsLog
-from zone.run.train import TIMING_FIELDS, Trainer, seed_dir
+from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum, seed_dir
 
 UPDATES = 4
 
@@ -74,6 +75,23 @@ def test_each_seed_directory_is_a_single_seed_run(tmp_path):
     longer = replace_nested(tiny("dr"), {"seed": 1, "total_steps": 4 * 16 * (UPDATES + 2)})
     Trainer(longer, seed_dir(tmp_path / "run", 1), resume=True, progress=False).run()
     assert len(MetricsLog(seed_dir(tmp_path / "run", 1) / "metrics.jsonl").read()) == UPDATES + 2
+
+
+def test_the_eager_initialisation_is_the_jitted_one_bit_for_bit(tmp_path):
+    # The trainer initialises eagerly (a jitted init holds host callbacks, never cached); each
+    # seed's stacked state must still be exactly what the compiled init gives.
+    config = tiny("dr")
+    trainer = Trainer(config, tmp_path / "run", progress=False, seeds=(0, 1))
+    try:
+        jitted = jax.jit(build_curriculum(config).init)
+        for i, seed in enumerate((0, 1)):
+            expected = jax.tree_util.tree_leaves(jitted(jax.random.PRNGKey(seed)))
+            got = jax.tree_util.tree_leaves(trainer.seed_state(i))
+            assert len(got) == len(expected)
+            for a, b in zip(got, expected):
+                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    finally:
+        trainer.close()
 
 
 def test_resumed_seeds_continue_and_disagreeing_checkpoints_are_refused(tmp_path):

@@ -193,10 +193,11 @@ def training_rate(config: TrainConfig, updates: int, seeds: int | None = None,
     curriculum = build_curriculum(config)
     chunk = config.updates_per_chunk
     run = functools.partial(curriculum.run, num_updates=chunk)
+    # Initialised eagerly, as the trainer does (Trainer._initial_state says why).
     if seeds is None:
-        state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
+        state = curriculum.init(jax.random.PRNGKey(0))
     else:
-        state = jax.jit(jax.vmap(curriculum.init))(jax.random.split(jax.random.PRNGKey(0), seeds))
+        state = jax.vmap(curriculum.init)(jax.random.split(jax.random.PRNGKey(0), seeds))
         run = jax.vmap(run)
     compiled = jax.jit(run).lower(state).compile()
     for _ in range(warmup):  # first-touch allocations; a replay teacher's buffer filling
@@ -262,7 +263,7 @@ def goal_rollout_rate(config: TrainConfig) -> float:
     from zone import rollout
 
     curriculum = build_curriculum(config)
-    state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
+    state = curriculum.init(jax.random.PRNGKey(0))
     params = curriculum.learner.params(state.student)
     goals = jax.random.uniform(jax.random.PRNGKey(1), (curriculum.num_envs, 2), minval=-1.0,
                                maxval=5.0)

@@ -228,7 +228,7 @@ def _evaluate_run(args: Eval) -> int:
     config = config_lib.load(args.run_dir / CONFIG_NAME)
     curriculum = build_curriculum(config)
     loaded = load_latest_checkpoint(args.run_dir,
-                                    jax.jit(curriculum.init)(jax.random.PRNGKey(config.seed)),
+                                    curriculum.init(jax.random.PRNGKey(config.seed)),
                                     config_lib.to_dict(config))
     if loaded is None:
         raise CheckpointError(f"{args.run_dir} has no checkpoint yet")

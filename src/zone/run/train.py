@@ -344,9 +344,12 @@ class Trainer:
     # -- set-up -------------------------------------------------------------------------------
 
     def _initial_state(self, resume: bool) -> tuple[CurriculumState, int]:
-        # Compiled, the initialisation holds no eager intermediates (PAIRED's teacher has 22M
-        # weights: eager initialisation raised the run's peak memory by 0.4 GB).
-        init = jax.jit(self.curriculum.init)
+        # Eager, not jitted: a jitted initialisation holds the orthogonal kernels' host QR
+        # callbacks, which JAX never writes to its persistent cache, so every run compiled it
+        # anew (16 s for the tiny PAIRED of the tests on a busy 2-core machine); eager, each
+        # operation's small program is cached. Its numbers are bit-for-bit the jitted ones, and
+        # its peak memory is lower (the paper's PAIRED: 1.55 GB against 1.90 GB).
+        init = self.curriculum.init
         started = [run.start(init(jax.random.PRNGKey(run.config.seed)), resume) for run in self.runs]
         updates = {update for _, update in started}
         if len(updates) > 1:
@@ -356,8 +359,12 @@ class Trainer:
                                   f"each seed_<n> directory on its own")
         if not self.batched:
             return started[0][0], started[0][1]
-        states = [state for state, _ in started]
-        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *states), updates.pop()
+        # Stacked leaf by leaf under the first seed's structure: each eager initialisation
+        # builds its own optimiser, whose functions (pytree metadata) then differ between seeds.
+        leaves = [jax.tree_util.tree_leaves(state) for state, _ in started]
+        stacked = [jnp.stack(xs) for xs in zip(*leaves)]
+        return (jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(started[0][0]), stacked),
+                updates.pop())
 
     # -- the loop -----------------------------------------------------------------------------
 
