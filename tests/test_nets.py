@@ -6,7 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.nets import PatchConv, StudentConfig, TeacherNetConfig, count_params, make_student, make_teacher_net
+from zone.nets import (PatchConv, StudentConfig, TeacherNetConfig, count_params, make_student,
+                       make_teacher_net, orthogonal)
 from zone.envs.maze.editor import EditorObservation
 from zone.envs.maze.env import Observation
 
@@ -68,6 +69,19 @@ def _teacher_and_params(key=jax.random.PRNGKey(2)):
 # (layer, gain) of every orthogonally initialised kernel in the shared core.
 ORTHOGONAL_GAINS = {"lstm_in": 1.0, "actor_hidden": 2 ** 0.5, "critic_hidden": 2 ** 0.5,
                     "actor_out": 0.01, "critic_out": 1.0}
+
+
+@pytest.mark.parametrize("shape", [(12, 5), (5, 12)])
+def test_vmapped_orthogonal_kernels_are_each_kernel_drawn_alone(shape):
+    # Under vmap the host QR takes the whole stack at once; each kernel must be the one its key
+    # draws alone, with orthonormal columns (or rows) times the gain.
+    init = orthogonal(gain=2.0)
+    keys = jax.random.split(jax.random.PRNGKey(0), 3)
+    stacked = np.asarray(jax.vmap(lambda k: init(k, shape))(keys))
+    for key, kernel in zip(keys, stacked):
+        np.testing.assert_array_equal(kernel, np.asarray(init(key, shape)))
+        np.testing.assert_allclose(np.linalg.svd(kernel, compute_uv=False), 2.0, rtol=1e-5)
+    assert not np.array_equal(stacked[0], stacked[1])
 
 
 @pytest.mark.parametrize("which", ["student", "teacher"])

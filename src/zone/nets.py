@@ -58,22 +58,28 @@ def orthogonal(gain: float = 1.0):
 
     The QR runs on the host (numpy) because XLA's CPU runtime deadlocked here when one
     compiled program held many LAPACK QRs at once: a run's jitted initialisation with the
-    twelve orthogonal kernels of PAIRED's two students and teacher never returned.
+    twelve orthogonal kernels of PAIRED's two students and teacher never returned. Under
+    ``vmap`` (students initialised together) the host gets the whole stack of matrices in one
+    call: a sequential ``vmap`` would wrap each call in a loop, a program that JAX's persistent
+    cache refuses for its callback, so every run compiled it again.
     """
     def init(key, shape, dtype=jnp.float32):
         rows, cols = shape
         tall = (max(rows, cols), min(rows, cols))
         gaussian = jax.random.normal(key, tall, jnp.float32)
         q = jax.pure_callback(_host_orthonormal_columns, jax.ShapeDtypeStruct(tall, jnp.float32),
-                              gaussian, vmap_method="sequential")
+                              gaussian, vmap_method="expand_dims")
         return (gain * (q if rows >= cols else q.T)).astype(dtype)
 
     return init
 
 
-def _host_orthonormal_columns(matrix: np.ndarray) -> np.ndarray:
-    q, r = np.linalg.qr(np.asarray(matrix, np.float32))
-    return (q * np.sign(np.diagonal(r))).astype(np.float32)
+def _host_orthonormal_columns(matrices: np.ndarray) -> np.ndarray:
+    """(..., m, n) Gaussian matrices, m >= n -> (..., m, n) orthonormal columns: each Q of its
+    QR with the signs of R's diagonal taken out."""
+    q, r = np.linalg.qr(np.asarray(matrices, np.float32))
+    signs = np.sign(np.diagonal(r, axis1=-2, axis2=-1))[..., None, :]
+    return (q * signs).astype(np.float32)
 
 
 def torch_default_dense(features: int, fan_in: int, name: str) -> nn.Dense:
