@@ -22,10 +22,11 @@ from zone.teachers.plr import MUTATE, NEW, REPLAY
 REPLAY_TEACHERS = ("plr", "robust-plr", "accel", "sfl")
 K = 4
 # 5x5 mazes, 4 levels x 16 steps, LSTM 16; a buffer of 8 that replays once half full; SFL
-# scoring 16 candidates of 16 steps every 2 updates and keeping 4.
+# scoring 16 candidates of 16 steps every 2 updates and keeping 4. One PPO epoch: the unrolled
+# epochs are most of an update's tracing time, and these checks are about the teachers.
 SMALL = {"maze": {"height": 5, "width": 5, "max_steps": 12},
          "dr": {"num_walls": 3, "new_level_per_episode": False},
-         "num_levels": K, "ppo": {"num_steps": 16}, "student": {"lstm_size": 16},
+         "num_levels": K, "ppo": {"num_steps": 16, "epochs": 1}, "student": {"lstm_size": 16},
          "plr": {"capacity": 8, "min_fill": 0.5},
          "sfl": {"candidates": 16, "batch_size": 8, "rollout_steps": 16, "buffer_size": 4,
                  "refresh_every": 2},

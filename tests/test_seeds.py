@@ -20,8 +20,11 @@ def tiny(algo: str, zone: str = "none") -> TrainConfig:
         "maze": {"height": 5, "width": 5, "max_steps": 12},
         # DR+REJECT scores a level by its replays: one level per rollout (dcd's DR).
         "dr": {"num_walls": 3, "new_level_per_episode": zone == "none"},
-        "paired": {"num_walls": 3, "noise_dim": 4, "net": {"conv_filters": 4, "lstm_size": 8, "head_size": 8}},
-        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16},
+        # One PPO epoch: the unrolled epochs are most of the update's tracing time, and these
+        # checks are about seeds, not PPO.
+        "paired": {"num_walls": 3, "noise_dim": 4, "ppo": {"epochs": 1},
+                   "net": {"conv_filters": 4, "lstm_size": 8, "head_size": 8}},
+        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16, "epochs": 1},
         "eval": {"mazes": ("TrivialMaze",), "episodes": 4, "every": 2},
         "checkpoint_every": 2, "images_every": 2, "tensorboard": False})
 

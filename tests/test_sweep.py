@@ -21,6 +21,7 @@ cells = [{algo = "dr", zone = ["none", "reject"]}]
 total_steps = 256
 num_levels = 4
 "ppo.num_steps" = 16
+"ppo.epochs" = 1
 "maze.height" = 5
 "maze.width" = 5
 "maze.max_steps" = 12

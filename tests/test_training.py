@@ -23,8 +23,11 @@ from zone.run.train import TIMING_FIELDS, Trainer
 from zone.teachers.dr import DomainRandomisation
 
 # A tiny run for the driver checks: 5x5 mazes, 4 levels x 16 steps, LSTM 16, 200 updates.
+# One PPO epoch: the unrolled epochs are most of an update's tracing time, and the runs below
+# check the run's files and lifecycle, not PPO (test_ppo does).
 TINY = ["--maze.height", "5", "--maze.width", "5", "--maze.max-steps", "30", "--dr.num-walls", "3",
-        "--num-levels", "4", "--ppo.num-steps", "16", "--student.lstm-size", "16",
+        "--num-levels", "4", "--ppo.num-steps", "16", "--ppo.epochs", "1",
+        "--student.lstm-size", "16",
         "--total-steps", str(4 * 16 * 200), "--updates-per-chunk", "2", "--checkpoint-every", "2",
         "--eval-mazes", "TrivialMaze", "TrivialMaze2", "--eval-episodes", "4", "--eval.every", "50",
         "--images-every", "100", "--no-progress", "--no-gifs"]
