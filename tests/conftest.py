@@ -1,11 +1,26 @@
 """Shared test setup: JAX's persistent compilation cache, so re-runs reuse compiled programs
 (set ZONE_JAX_CACHE to move the cache). The tests cache every program, however quickly it
 compiles: the suite compiles thousands of small ones, which the command line's threshold leaves
-out."""
+out.
+
+Each test file's compiled programs are let go when the file ends. A loaded program holds about
+150 memory maps, and a test worker that kept every program it met reached the kernel's limit
+(vm.max_map_count, 65,530): LLVM then could not allocate a program's code and the worker died
+("Unable to allocate section memory", an abort or a segmentation fault)."""
+
+import gc
 
 import jax
+import pytest
 
 from zone import enable_compilation_cache
 
 enable_compilation_cache()
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def release_compiled_programs():
+    yield
+    jax.clear_caches()
+    gc.collect()
