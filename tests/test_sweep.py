@@ -162,6 +162,32 @@ def test_a_failing_cell_is_reported_and_the_others_run(tmp_path):
     assert index["cells"][0]["state"] == "failed" and index["cells"][0]["error"]
 
 
+def test_only_the_named_cells_run_and_the_rest_are_listed_untouched(tmp_path):
+    spec = write(tmp_path, TINY)
+    out = tmp_path / "out"
+    result = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(spec), "--out", str(out),
+                             "--no-progress", "--cells", "dr+reject"], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "1 of 1 cells done" in result.stdout
+    index = json.loads((out / INDEX_NAME).read_text())
+    assert [(c["name"], c["state"]) for c in index["cells"]] == [
+        ("dr", "not selected"), ("dr+reject", "done")]
+    assert not (out / "dr").exists()
+    cells = load_spec(spec)
+    assert [cell_finished(out, c) for c in cells] == [False, True]
+
+
+def test_an_unknown_cell_name_stops_with_one_line_naming_the_specs_cells(tmp_path):
+    spec = write(tmp_path, TINY)
+    result = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(spec), "--out",
+                             str(tmp_path / "out"), "--cells", "dr", "plr"], capture_output=True,
+                            text=True)
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        "zone: --cells: no cell named plr in the spec; its cells: dr, dr+reject"]
+    assert not (tmp_path / "out").exists()
+
+
 def test_experiment_specs_name_the_papers_five_variants():
     root = Path(__file__).resolve().parents[1] / "experiments"
     expected = ["paired", "paired+reject", "paired+grad", "paired+reject+grad", "grad-only"]

@@ -100,6 +100,8 @@ class Sweep:
     progress: bool = True
     dry_run: bool = False
     """list the cells and whether each is finished, and stop"""
+    cells: tuple[str, ...] = ()
+    """run only these cells (by name, as --dry-run lists them); the others are left as they are"""
 
     def __post_init__(self):
         at_least("--retries", self.retries, 0)
@@ -296,31 +298,36 @@ def _bench(argv: list[str]) -> int:
 def _sweep(argv: list[str]) -> int:
     args = _parse(Sweep, args=argv, prog="zone sweep")
     from zone.run.lock import FolderLock
-    from zone.run.sweep import load_spec
+    from zone.run.sweep import load_spec, select_cells
 
     cells = load_spec(args.spec)
+    try:
+        only = select_cells(cells, list(args.cells)) if args.cells else None
+    except ValueError as err:
+        return _fail(f"--cells: {err}")
     if args.dry_run:
-        return _run_sweep(args, cells)
+        return _run_sweep(args, cells, only)
     with FolderLock(args.out, "zone sweep"):
-        return _run_sweep(args, cells)
+        return _run_sweep(args, cells, only)
 
 
-def _run_sweep(args: Sweep, cells) -> int:
-    from zone.run.sweep import cell_finished, run_local
+def _run_sweep(args: Sweep, cells, only) -> int:
+    from zone.run.sweep import NOT_SELECTED, initial_states, run_local
 
     if args.dry_run:
-        for cell in cells:
-            state = "done" if cell_finished(args.out, cell) else "to run"
+        for cell, state in zip(cells, initial_states(args.out, cells, only).values()):
+            state = "to run" if state == "pending" else state
             print(f"{cell.name:40s} seeds {','.join(map(str, cell.seeds))}  {state}")
         return 0
     if args.backend == "ray":
         if not args.address:
             return _fail("--backend ray needs --address HOST:PORT of a running Ray cluster")
         from zone.run.sweep import run_ray
-        states = run_ray(args.out, cells, args.address, retries=args.retries)
+        states = run_ray(args.out, cells, args.address, retries=args.retries, only=only)
     else:
         enable_compilation_cache()
-        states = run_local(args.out, cells, progress=args.progress)
+        states = run_local(args.out, cells, progress=args.progress, only=only)
+    states = {name: state for name, state in states.items() if state != NOT_SELECTED}
     failed = [name for name, state in states.items() if state != "done"]
     print(f"{len(states) - len(failed)} of {len(states)} cells done in {args.out}"
           + (f"; failed: {', '.join(failed)} (see {args.out}/index.json; run again to retry)"

@@ -28,7 +28,9 @@ the cells that still fail in the index.
 The output folder holds ``index.json`` (every cell: name, variant, overrides, seeds, state)
 and one folder per cell with a run directory per seed (``<cell>/seed_<n>``). A sweep started
 again skips the cells already finished and resumes the unfinished ones from their checkpoints,
-so an interruption loses at most the updates since the last checkpoint.
+so an interruption loses at most the updates since the last checkpoint. ``only`` names the cells
+to run (the others are listed in the index as they are, and left alone): a sweep split across
+machines, or one whose finished cells were brought back as logs without their checkpoints.
 """
 
 from __future__ import annotations
@@ -142,6 +144,31 @@ def cell_finished(out: Path, cell: Cell) -> bool:
     return True
 
 
+NOT_SELECTED = "not selected"
+
+
+def select_cells(cells: list[Cell], names: list[str]) -> frozenset[str]:
+    """The names of the cells to run, checked against the spec's: an unknown name is an error
+    that lists the spec's cells."""
+    known = [cell.name for cell in cells]
+    unknown = [name for name in names if name not in known]
+    if unknown:
+        raise ValueError(f"no cell named {', '.join(unknown)} in the spec; its cells: "
+                         f"{', '.join(known)}")
+    return frozenset(names)
+
+
+def initial_states(out: Path, cells: list[Cell], only: frozenset[str] | None) -> dict[str, str]:
+    """Each cell's state before a sweep runs: done, pending, or not selected (outside ``only``)."""
+    return {c.name: ("done" if cell_finished(out, c)
+                     else NOT_SELECTED if only is not None and c.name not in only else "pending")
+            for c in cells}
+
+
+def to_run(states: dict[str, str]) -> set[str]:
+    return {name for name, state in states.items() if state not in ("done", NOT_SELECTED)}
+
+
 def run_cell(out: Path, cell: Cell, progress: bool = False) -> str:
     """Trains one cell (all its seeds in one program), resuming it if it was started."""
     from zone.run.train import Trainer, seed_dir
@@ -165,15 +192,18 @@ def write_index(out: Path, cells: list[Cell], states: dict[str, str], errors: di
     write_atomic(out / INDEX_NAME, json.dumps(index, indent=2).encode())
 
 
-def run_local(out: Path, cells: list[Cell], progress: bool = True) -> dict[str, str]:
-    """Runs the cells one after another on this machine. A cell that fails is reported in the
-    index and the sweep goes on; running the sweep again retries only what is unfinished."""
+def run_local(out: Path, cells: list[Cell], progress: bool = True,
+              only: frozenset[str] | None = None) -> dict[str, str]:
+    """Runs the unfinished cells (of ``only``, when given) one after another on this machine. A
+    cell that fails is reported in the index and the sweep goes on; running the sweep again
+    retries only what is unfinished."""
     out.mkdir(parents=True, exist_ok=True)
-    states = {c.name: ("done" if cell_finished(out, c) else "pending") for c in cells}
+    states = initial_states(out, cells, only)
     errors: dict[str, str] = {}
     write_index(out, cells, states, errors)
+    pending = to_run(states)
     for cell in cells:
-        if states[cell.name] == "done":
+        if cell.name not in pending:
             continue
         states[cell.name] = "running"
         write_index(out, cells, states, errors)
@@ -205,22 +235,23 @@ def _cell_task(out: str, cell: Cell) -> str:
 
 
 def run_ray(out: Path, cells: list[Cell], address: str, retries: int = 2,
-            cpus_per_cell: float = 1) -> dict[str, str]:
-    """Runs every unfinished cell as a Ray task on the cluster at ``address``; a task that fails
+            cpus_per_cell: float = 1, only: frozenset[str] | None = None) -> dict[str, str]:
+    """Runs every unfinished cell (of ``only``, when given) as a Ray task on the cluster at ``address``; a task that fails
     is retried ``retries`` times, then reported as failed. Results land in ``out``, which the
     driver and every node must share."""
     import ray
 
     out = Path(out).resolve()
     out.mkdir(parents=True, exist_ok=True)
-    states = {c.name: ("done" if cell_finished(out, c) else "pending") for c in cells}
+    states = initial_states(out, cells, only)
     errors: dict[str, str] = {}
     write_index(out, cells, states, errors)
+    chosen = to_run(states)
     ray.init(address=address, ignore_reinit_error=True, log_to_driver=False)
     try:
         task = ray.remote(num_cpus=cpus_per_cell, max_retries=retries,
                           retry_exceptions=True)(_cell_task)
-        pending = {task.remote(str(out), cell): cell for cell in cells if states[cell.name] != "done"}
+        pending = {task.remote(str(out), cell): cell for cell in cells if cell.name in chosen}
         for cell in pending.values():
             states[cell.name] = "running"
         write_index(out, cells, states, errors)
