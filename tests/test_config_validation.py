@@ -14,7 +14,11 @@ from zone.run.config import TrainConfig, from_dict, preset, to_dict
 from zone.run.validate import Range, flag, rule_for
 
 FIELDS = list(validate.fields(TrainConfig))
-CLI_VALUES_PER_KIND = 2   # each parse of the command line takes about 0.1 s
+# Each parse of the command line takes about 0.3 s here (tyro re-reads every config class's
+# source for its help text on every call), so the command line gets one value per kind of
+# mistake; every value reaches the same check (``TrainConfig.__post_init__``), and the
+# sweep-spec test below takes all of them.
+CLI_VALUES_PER_KIND = 1
 
 
 def base_type(kind):
@@ -96,8 +100,9 @@ def assert_refused_in_one_line(capsys, path, kind, value, args):
 
 @pytest.mark.parametrize("path,kind", FIELDS, ids=[p for p, _ in FIELDS])
 def test_every_bad_value_of_each_field_on_the_command_line(path, kind, capsys, no_training):
-    """Each field with its bad values of each kind: out of range (its lower bound's and its
-    upper bound's, or NaN; the sweep-spec test below takes every one), of the wrong type, empty."""
+    """Each field with a bad value of each kind: out of range (its lower bound's, or its upper
+    bound's where it has no lower; the sweep-spec test below takes every one), of the wrong
+    type, empty."""
     for values in bad_values(path, kind).values():
         for value in values[:CLI_VALUES_PER_KIND]:
             assert_refused_in_one_line(capsys, path, kind, value, [flag(path), value])
