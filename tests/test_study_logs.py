@@ -3,6 +3,7 @@ back: a restored cell reads the same in `zone report`, and `missing` names what 
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -41,7 +42,7 @@ def test_finished_cells_are_kept_restored_as_they_were_and_the_rest_named_missin
     before = {s: MetricsLog(seed_dir(runs / "dr", s) / "metrics.jsonl").read() for s in cells[0].seeds}
     report_before = (build_report([runs / "dr"], tmp_path / "report_before").parent
                      / "tables.md").read_text()
-    subprocess.run(["rm", "-r", str(runs)], check=True)
+    shutil.rmtree(runs)
     restored = logs(tmp_path, "restore", "tiny")
     assert restored.returncode == 0, restored.stderr
     for s in cells[0].seeds:

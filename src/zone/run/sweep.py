@@ -166,7 +166,8 @@ def initial_states(out: Path, cells: list[Cell], only: frozenset[str] | None) ->
 
 
 def to_run(states: dict[str, str]) -> set[str]:
-    return {name for name, state in states.items() if state not in ("done", NOT_SELECTED)}
+    """The cells an ``initial_states`` result leaves to run: the pending ones."""
+    return {name for name, state in states.items() if state == "pending"}
 
 
 def run_cell(out: Path, cell: Cell, progress: bool = False) -> str:
@@ -236,9 +237,9 @@ def _cell_task(out: str, cell: Cell) -> str:
 
 def run_ray(out: Path, cells: list[Cell], address: str, retries: int = 2,
             cpus_per_cell: float = 1, only: frozenset[str] | None = None) -> dict[str, str]:
-    """Runs every unfinished cell (of ``only``, when given) as a Ray task on the cluster at ``address``; a task that fails
-    is retried ``retries`` times, then reported as failed. Results land in ``out``, which the
-    driver and every node must share."""
+    """Runs every unfinished cell (of ``only``, when given) as a Ray task on the cluster at
+    ``address``; a task that fails is retried ``retries`` times, then reported as failed.
+    Results land in ``out``, which the driver and every node must share."""
     import ray
 
     out = Path(out).resolve()
