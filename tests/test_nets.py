@@ -29,22 +29,24 @@ def test_patch_conv_equals_flax_conv_outputs_and_weight_gradients():
 
 
 def test_network_sizes_are_paireds():
+    # Shapes only (jax.eval_shape): the sizes do not need the orthogonal initialisation of the
+    # teacher's 21,692 x 1,024 input kernel, a QR that took most of two minutes on a busy machine.
     key = jax.random.PRNGKey(0)
     student = make_student(StudentConfig())
     obs = Observation(image=jnp.zeros((1, 1, 5, 5, 3), jnp.uint8), agent_dir=jnp.zeros((1, 1), jnp.int32))
-    assert count_params(student.init(key, obs, jnp.ones((1, 1), bool))) == 432_929
+    assert count_params(jax.eval_shape(student.init, key, obs, jnp.ones((1, 1), bool))) == 432_929
 
     teacher = make_teacher_net(TeacherNetConfig(), num_cells=169, num_steps=52)
     editor_obs = EditorObservation(image=jnp.zeros((1, 1, 15, 15, 3), jnp.uint8),
                                    time=jnp.zeros((1, 1), jnp.int32), noise=jnp.zeros((1, 1, 50)))
-    params = teacher.init(key, editor_obs, jnp.ones((1, 1), bool))
+    params = jax.eval_shape(teacher.init, key, editor_obs, jnp.ones((1, 1), bool))
     # conv 3*3*3*128 + 128; step one-hot 53 -> 10; LSTM input (13*13*128 + 10 + 50) -> 1024 and
     # 256 -> 1024 recurrent; heads 256 -> 32 -> 169 and 256 -> 32 -> 1.
     lstm_inputs = 13 * 13 * 128 + 10 + 50
     expected = ((27 * 128 + 128) + (53 * 10 + 10) + (lstm_inputs * 1024 + 1024) + 256 * 1024
                 + (256 * 32 + 32) + (32 * 169 + 169) + (256 * 32 + 32) + (32 + 1))
     assert count_params(params) == expected
-    policy, values, carry = teacher.apply(params, editor_obs, jnp.ones((1, 1), bool))
+    policy, values, carry = jax.eval_shape(teacher.apply, params, editor_obs, jnp.ones((1, 1), bool))
     assert policy.logits.shape == (1, 1, 169) and values.shape == (1, 1) and carry.h.shape == (1, 256)
 
 
