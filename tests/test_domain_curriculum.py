@@ -291,6 +291,16 @@ def test_every_variant_trains_end_to_end(tmp_path, algo, zone, domains):
     assert (tmp_path / "images" / "goals_0000004.png").exists()
 
 
+def test_the_eval_command_scores_the_last_checkpoint_of_a_domain_run(tmp_path):
+    from zone import cli
+
+    Trainer(tiny(), tmp_path, progress=False).run()
+    assert cli.main(["eval", str(tmp_path), "--episodes", "1"]) == 0
+    scored = json.loads((tmp_path / "eval.json").read_text())
+    assert scored["update"] == 4
+    assert all(0.0 <= scored[f"eval/{group}/success"] <= 1.0 for group in ("ood", "in"))
+
+
 def test_a_run_is_deterministic_and_resumes_to_the_same_numbers(tmp_path):
     config = tiny("paired", "reject+grad")
     Trainer(config, tmp_path / "whole", progress=False).run()

@@ -146,6 +146,15 @@ def test_same_seed_same_metrics_and_a_resumed_run_matches(tmp_path):
     assert resumed == first
 
 
+def test_the_eval_command_scores_the_last_checkpoint_of_a_goal_run(tmp_path):
+    from zone import cli
+
+    Trainer(tiny(), tmp_path, progress=False).run()
+    assert cli.main(["eval", str(tmp_path), "--episodes", "1"]) == 0
+    scored = json.loads((tmp_path / "eval.json").read_text())
+    assert scored["update"] == UPDATES and 0.0 <= scored["eval/coverage"] <= 1.0
+
+
 def test_each_seed_matches_the_seed_run_alone(tmp_path):
     """The first update agrees to float rounding (nothing in an update mixes seeds); after it
     TRPO's conjugate gradient amplifies the rounding of the batched program (a Fisher matrix of

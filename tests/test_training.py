@@ -142,6 +142,21 @@ def test_corrupt_and_mismatched_checkpoints_are_refused(reference_run, tmp_path)
     assert result.stderr.strip().count("\n") == 0 and "corrupt" in result.stderr
 
 
+def test_a_checkpoint_whose_arrays_differ_in_shape_is_refused_naming_the_array(reference_run):
+    # The same config, but a state built with a wider LSTM: what a zone whose network changed
+    # under an unchanged config would try to load. flax alone would restore the old arrays.
+    from zone.run.config import from_dict, to_dict
+    from zone.run.files import load_checkpoint
+    from zone.run.train import build_curriculum
+
+    saved = json.loads((reference_run / "config.json").read_text())
+    wider = replace_nested(from_dict(saved), {"student": {"lstm_size": 32}})
+    target = jax.eval_shape(build_curriculum(wider).init, jax.random.PRNGKey(0))
+    with pytest.raises(CheckpointError, match=r"does not match this run's state: \.students\.params"
+                                              r".* is float32\[.*\] there, float32\[.*\] here"):
+        load_checkpoint(reference_run / CHECKPOINT_NAME, target, to_dict(from_dict(saved)))
+
+
 def test_a_checkpoint_from_before_a_config_field_existed_still_resumes(reference_run, tmp_path):
     """Fields added to the config later (here the goal worlds' sections) take their defaults in
     an older checkpoint's config, so its run resumes; a field that really differs still stops it."""

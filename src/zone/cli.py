@@ -229,9 +229,9 @@ def _evaluate_run(args: Eval) -> int:
 
     config = config_lib.load(args.run_dir / CONFIG_NAME)
     curriculum = build_curriculum(config)
-    loaded = load_latest_checkpoint(args.run_dir,
-                                    curriculum.init(jax.random.PRNGKey(config.seed)),
-                                    config_lib.to_dict(config))
+    # Only the state's structure is needed to restore it: its shapes, not a freshly built state.
+    template = jax.eval_shape(curriculum.init, jax.random.PRNGKey(config.seed))
+    loaded = load_latest_checkpoint(args.run_dir, template, config_lib.to_dict(config))
     if loaded is None:
         raise CheckpointError(f"{args.run_dir} has no checkpoint yet")
     state, update = loaded

@@ -181,7 +181,29 @@ def load_checkpoint(path: Path, target, config: dict, ignore: tuple[str, ...] = 
     except Exception as err:  # flax raises several types for a mismatched state
         first_line = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise CheckpointError(f"{path} does not match this run's state: {first_line}") from None
+    mismatch = first_leaf_mismatch(state, target)
+    if mismatch:
+        raise CheckpointError(f"{path} does not match this run's state: {mismatch}")
     return state, header["update"]
+
+
+def first_leaf_mismatch(restored, target) -> str | None:
+    """The first array of ``restored`` whose shape or dtype differs from ``target``'s, in
+    words, or None. flax restores whatever arrays the bytes hold into the target's structure
+    without comparing them, so a checkpoint of a differently sized network would otherwise load
+    and fail later, far from the cause."""
+    import jax
+    import numpy as np
+
+    restored_leaves = jax.tree_util.tree_leaves_with_path(restored)
+    target_leaves = jax.tree_util.tree_leaves(target)
+    for (where, got), want in zip(restored_leaves, target_leaves):
+        got_shape, want_shape = np.shape(got), np.shape(want)
+        got_dtype, want_dtype = np.result_type(got), np.result_type(want)
+        if got_shape != want_shape or got_dtype != want_dtype:
+            return (f"{jax.tree_util.keystr(where)} is {got_dtype}{list(got_shape)} there, "
+                    f"{want_dtype}{list(want_shape)} here")
+    return None
 
 
 def config_differences(saved: dict, current: dict, ignore=(), prefix: str = "") -> list[str]:
