@@ -27,6 +27,8 @@ import sys
 from pathlib import Path
 from typing import Callable
 
+import jax
+import numpy as np
 from flax import serialization
 
 CHECKPOINT_MAGIC = b"ZONE-CHECKPOINT\n"
@@ -192,9 +194,6 @@ def first_leaf_mismatch(restored, target) -> str | None:
     words, or None. flax restores whatever arrays the bytes hold into the target's structure
     without comparing them, so a checkpoint of a differently sized network would otherwise load
     and fail later, far from the cause."""
-    import jax
-    import numpy as np
-
     restored_leaves = jax.tree_util.tree_leaves_with_path(restored)
     target_leaves = jax.tree_util.tree_leaves(target)
     for (where, got), want in zip(restored_leaves, target_leaves):
