@@ -198,11 +198,16 @@ def first_leaf_mismatch(restored, target) -> str | None:
     target_leaves = jax.tree_util.tree_leaves(target)
     for (where, got), want in zip(restored_leaves, target_leaves):
         got_shape, want_shape = np.shape(got), np.shape(want)
-        got_dtype, want_dtype = np.result_type(got), np.result_type(want)
+        got_dtype, want_dtype = _dtype(got), _dtype(want)
         if got_shape != want_shape or got_dtype != want_dtype:
             return (f"{jax.tree_util.keystr(where)} is {got_dtype}{list(got_shape)} there, "
                     f"{want_dtype}{list(want_shape)} here")
     return None
+
+
+def _dtype(leaf) -> np.dtype:
+    """An array's (or a shape template's) dtype; a Python number's as NumPy would store it."""
+    return np.dtype(leaf.dtype) if hasattr(leaf, "dtype") else np.result_type(leaf)
 
 
 def config_differences(saved: dict, current: dict, ignore=(), prefix: str = "") -> list[str]:
