@@ -149,12 +149,12 @@ def test_a_checkpoint_whose_arrays_differ_in_shape_is_refused_naming_the_array(r
     from zone.run.files import load_checkpoint
     from zone.run.train import build_curriculum
 
-    saved = json.loads((reference_run / "config.json").read_text())
-    wider = replace_nested(from_dict(saved), {"student": {"lstm_size": 32}})
+    config = from_dict(json.loads((reference_run / "config.json").read_text()))
+    wider = replace_nested(config, {"student": {"lstm_size": 32}})
     target = jax.eval_shape(build_curriculum(wider).init, jax.random.PRNGKey(0))
     with pytest.raises(CheckpointError, match=r"does not match this run's state: \.students\.params"
                                               r".* is float32\[.*\] there, float32\[.*\] here"):
-        load_checkpoint(reference_run / CHECKPOINT_NAME, target, to_dict(from_dict(saved)))
+        load_checkpoint(reference_run / CHECKPOINT_NAME, target, to_dict(config))
 
 
 def test_a_checkpoint_from_before_a_config_field_existed_still_resumes(reference_run, tmp_path):
