@@ -75,6 +75,16 @@ def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
     )
 
 
+def new_train_state(apply_fn: Callable, params, config: PPOConfig) -> TrainState:
+    """A PPO learner's state: ``params`` with the config's optimiser, and its step count an
+    int32 array from the start. flax's ``TrainState.create`` leaves ``step`` the Python int 0,
+    which a compiled update turns into an int32 array: a state built outside a compiled function
+    (the trainer's) then differs from every state after it, and a checkpoint of one no longer
+    restores into the other."""
+    return TrainState.create(apply_fn=apply_fn, params=params, tx=make_optimizer(config)
+                             ).replace(step=jnp.zeros((), jnp.int32))
+
+
 def gae(rewards, values, done, truncated, last_value, gamma: float, lam: float,
         bootstrap_time_limits: bool = False, bootstrap_rollout_end: bool = False):
     """Generalised advantage estimation over (T, B) arrays.
@@ -206,8 +216,7 @@ class PPOLearner:
 
     def init(self, key: jax.Array, params) -> TrainState:
         del key  # PPO's state is deterministic given the parameters
-        return TrainState.create(apply_fn=self.apply_fn, params=params,
-                                 tx=make_optimizer(self.config))
+        return new_train_state(self.apply_fn, params, self.config)
 
     def params(self, state: TrainState):
         return state.params

@@ -55,8 +55,7 @@ class PAIREDTeacher:
     def init(self, key: jax.Array) -> TrainState:
         obs = add_batch_axes(self.editor.example_observation(), 1, 1)
         params = self.net.init(key, obs, jnp.ones((1, 1), jnp.bool_))
-        return TrainState.create(apply_fn=self.net.apply, params=params,
-                                 tx=ppo.make_optimizer(self.config.ppo))
+        return ppo.new_train_state(self.net.apply, params, self.config.ppo)
 
     def propose(self, key: jax.Array, state: TrainState, n: int):
         """Plays n editor episodes with the current policy; returns the levels and the episodes."""
