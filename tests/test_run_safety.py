@@ -7,6 +7,7 @@ import json
 import os
 import re
 import shlex
+import shutil
 import signal
 import subprocess
 import sys
@@ -178,6 +179,23 @@ def test_a_save_that_died_between_its_renames_resumes_from_the_previous(referenc
     trainer.close()
 
 
+def test_a_writer_killed_mid_write_leaves_no_file_behind_once_resumed(reference_run, tmp_path):
+    # What a SIGKILL inside write_atomic leaves: the new file half written under a temporary
+    # name (each process its own). Left there, every kill during a checkpoint would cost a copy
+    # of the state's bytes until the disk filled (benchmarks/faults.py found it).
+    run_dir = tmp_path / "run"
+    shutil.copytree(reference_run, run_dir)
+    stale = [run_dir / f".{CHECKPOINT_NAME}.4242.tmp", run_dir / "images" / ".levels.png.7.tmp"]
+    for path in stale:
+        path.write_bytes(b"half a file")
+    kept = run_dir / "images" / "notes.tmp"   # not one of write_atomic's: left alone
+    kept.write_bytes(b"mine")
+    config = from_dict(json.loads((reference_run / "config.json").read_text()))
+    Trainer(config, run_dir, resume=True, progress=False).close()
+    assert not any(path.exists() for path in stale)
+    assert kept.exists()
+
+
 # -- the non-finite guard ---------------------------------------------------------------------
 
 class NaNFrom:
@@ -299,8 +317,6 @@ def failing_fsync(code: int, word: str):
 
 def test_a_failed_checkpoint_write_stops_in_one_line_keeping_the_previous(tmp_path, monkeypatch,
                                                                           capsys):
-    import shutil
-
     trained = tmp_path / "trained"
     status, stderr = in_process(capsys, "train", *TINY, "--total-steps", str(4 * 16 * 10),
                                 "--run-dir", str(trained))
@@ -319,6 +335,20 @@ def test_a_failed_checkpoint_write_stops_in_one_line_keeping_the_previous(tmp_pa
         assert (run_dir / CHECKPOINT_NAME).read_bytes() == before  # the last good one, intact
         assert read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"] == 10
         assert not list(run_dir.glob(".*.tmp"))
+
+
+def test_a_failed_picture_write_stops_in_one_line_naming_the_picture(tmp_path, monkeypatch,
+                                                                     capsys):
+    # The levels' picture was written outside write_atomic once, and a full disk there stopped
+    # the run with "a file: No space left on device" (benchmarks/faults.py found it).
+    monkeypatch.setattr(files.os, "fsync", failing_fsync(errno.ENOSPC, "levels_"))
+    run_dir = tmp_path / "run"
+    status, stderr = in_process(capsys, "train", *TINY, "--total-steps", str(4 * 16 * 100),
+                                "--run-dir", str(run_dir))
+    line = one_line(stderr)
+    assert status == 2 and str(run_dir / "images" / "levels_0000100.png") in line
+    assert "ENOSPC" in line
+    assert not list((run_dir / "images").glob(".*.tmp"))
 
 
 def test_a_failed_metrics_write_stops_in_one_line(tmp_path, monkeypatch, capsys):

@@ -1,5 +1,8 @@
-"""Several seeds in one program: each seed's numbers are those of the seed trained alone, each
-seed gets a run directory laid out like a single-seed run, and a killed run resumes."""
+"""Several seeds in one program: over a few updates each seed's numbers are those of the seed
+trained alone to float tolerance (over longer runs training amplifies the batched program's
+different rounding: ``benchmarks/seeds_alongside.py``; that a seed is bitwise independent of its
+neighbours is ``test_seed_independence.py``), each seed gets a run directory laid out like a
+single-seed run, and a killed run resumes."""
 
 import json
 

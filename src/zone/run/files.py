@@ -86,6 +86,19 @@ def write_atomic(path: Path, data: bytes, keep_previous: Path | None = None) -> 
         raise file_error(err, path) from None
 
 
+def remove_stale_temporaries(folder: Path) -> list[Path]:
+    """Removes the temporary files ``write_atomic`` left in ``folder`` (and one level of
+    sub-folders, ``images/``) when its process was killed mid-write; returns them. Only the
+    folder's one writer, holding its lock, may call this: another writer's file in progress
+    would look the same. Without it, every kill during a checkpoint's write would leave a copy
+    of the state behind, until the disk filled."""
+    folder = Path(folder)
+    stale = [p for pattern in (".*.tmp", "*/.*.tmp") for p in folder.glob(pattern)]
+    for path in stale:
+        _remove_quietly(path)
+    return stale
+
+
 def _remove_quietly(path: Path) -> None:
     try:
         os.unlink(path)

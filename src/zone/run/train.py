@@ -28,7 +28,7 @@ import numpy as np
 
 from zone.curriculum import Curriculum, CurriculumState, ZoneSettings
 from zone.envs.maze.env import Maze
-from zone.envs.maze.render import level_grid, save_gif, save_png, render_state
+from zone.envs.maze.render import gif_bytes, level_grid, png_bytes, render_state
 from zone.evaluate import domain_evaluation, episode_states, evaluate, goal_success_rates
 from zone.envs.maze import prefabs
 from zone.nets import make_student
@@ -36,8 +36,8 @@ from zone.run import config as config_lib
 from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, GOALS_NAME, METRICS_NAME, RUN_INFO_NAME,
                             CheckpointError, MetricsLog, checkpoint_candidates, file_error,
-                            finite_only, load_latest_checkpoint, run_info, save_checkpoint,
-                            write_atomic)
+                            finite_only, load_latest_checkpoint, remove_stale_temporaries,
+                            run_info, save_checkpoint, write_atomic)
 from zone.run.lock import FolderLock
 from zone.teachers.registry import entry as teacher_entry
 from zone import zpd
@@ -228,6 +228,7 @@ class _SeedRun:
         """The state to continue from (a checkpoint's, or ``fresh``) and its update count."""
         run_dir = self.run_dir
         config_dict = config_lib.to_dict(self.config)
+        remove_stale_temporaries(run_dir)   # a killed writer's half-written files
         loaded = (load_latest_checkpoint(run_dir, fresh, config_dict, RESUMABLE_CHANGES,
                                          upgrade=config_lib.with_defaults) if resume else None)
         if loaded is not None:
@@ -294,8 +295,10 @@ class Trainer:
 
     With ``seeds`` the seeds train together in one compiled program (``vmap`` over a leading
     seed axis of the whole state), each in its own ``run_dir/seed_<n>`` laid out as a
-    single-seed run; ``config.seed`` is then replaced by each seed. Each seed's numbers are those
-    of the seed trained alone (to float tolerance): nothing in an update mixes seeds.
+    single-seed run; ``config.seed`` is then replaced by each seed. Nothing in an update mixes
+    seeds: a seed's numbers are bitwise the same whichever seeds share its program. They are not
+    bitwise those of the seed trained alone (the batched program rounds differently, and
+    training amplifies it: ``benchmarks/seeds_alongside.py``).
     """
 
     def __init__(self, config: TrainConfig, run_dir: Path, resume: bool = False,
@@ -536,7 +539,8 @@ class Trainer:
                              f"rounds {max(since, 0) + 1}-{update}")
             return
         if not run.config.is_goal_world:
-            save_png(level_grid(tasks), run.run_dir / "images" / f"levels_{update:07d}.png")
+            write_atomic(run.run_dir / "images" / f"levels_{update:07d}.png",
+                         png_bytes(level_grid(tasks)))
             return
         from zone.envs.goals import worlds
         from zone.report.goals import goal_map_png
@@ -594,7 +598,9 @@ class Trainer:
                                         self.curriculum.net.initial_carry(1), world, level,
                                         config.eval.greedy)
                 frames = [render_state(jax.device_get(s)) for s in states]
-                paths.append(save_gif(frames, run.run_dir / "images" / f"final_{name}.gif"))
+                path = run.run_dir / "images" / f"final_{name}.gif"
+                write_atomic(path, gif_bytes(frames))
+                paths.append(path)
         return paths
 
 

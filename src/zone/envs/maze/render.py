@@ -75,19 +75,28 @@ def level_grid(levels: Level, columns: int = 8, tile: int = 8, gap: int = 4) -> 
     return canvas
 
 
+def png_bytes(image: np.ndarray) -> bytes:
+    """An RGB array (H, W, 3) uint8 encoded as PNG."""
+    return iio.imwrite("<bytes>", image, extension=".png")
+
+
+def gif_bytes(frames: list[np.ndarray], fps: int = 8) -> bytes:
+    """Frames (each H, W, 3 uint8) encoded as a looping GIF."""
+    return iio.imwrite("<bytes>", np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
+
+
 def save_png(image: np.ndarray, path) -> Path:
     """Writes an RGB array as PNG, atomically."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    iio.imwrite(tmp, image, extension=".png")
-    tmp.replace(path)
-    return path
+    return _save(png_bytes(image), Path(path))
 
 
 def save_gif(frames: list[np.ndarray], path, fps: int = 8) -> Path:
     """Writes frames as a looping GIF, atomically."""
-    path = Path(path)
+    return _save(gif_bytes(frames, fps), Path(path))
+
+
+def _save(data: bytes, path: Path) -> Path:
     tmp = path.with_name(path.name + ".tmp")
-    iio.imwrite(tmp, np.stack(frames), extension=".gif", duration=1000 / fps, loop=0)
+    tmp.write_bytes(data)
     tmp.replace(path)
     return path
