@@ -1,0 +1,82 @@
+"""Golden metrics: a tiny run of every variant, its ``metrics.jsonl`` kept in ``tests/golden/``,
+so that a change that should not change the numbers (a refactor, a move of files) is checked
+to change none of them (``tests/test_golden_metrics.py``).
+
+    python tests/golden.py record [VARIANT_ID ...]     # write tests/golden/<id>.jsonl
+    python tests/golden.py check [VARIANT_ID ...]      # compare, printing every difference
+
+Record only on purpose: on the code whose numbers are the reference (the goldens of today were
+recorded on the commit their README line names), never to make a failing check pass.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from variants import VARIANTS, Variant, rows_of, tiny  # noqa: E402
+
+GOLDEN = Path(__file__).resolve().parent / "golden"
+UPDATES = 4
+# The variants with golden files: every one the maze offers; Goal GAN with and without REJECT
+# on the point U-maze; Goal GAN on the free ant; PAIRED and Goal GAN on the point mass.
+GOLDEN_VARIANTS = tuple(v for v in VARIANTS if v.world == "maze") + (
+    Variant("goalgan", "point-umaze", "none"), Variant("goalgan", "point-umaze", "reject"),
+    Variant("goalgan", "ant", "none"), Variant("paired", "point-mass", "none"),
+    Variant("goalgan", "point-mass", "none"))
+
+
+def golden_path(variant: Variant) -> Path:
+    return GOLDEN / f"{variant.id}.jsonl"
+
+
+def run_rows(variant: Variant) -> list[dict]:
+    """The metrics (timing aside) of ``variant``'s tiny run of ``UPDATES`` updates."""
+    from zone.run.train import Trainer
+    with tempfile.TemporaryDirectory() as run_dir:
+        Trainer(tiny(variant, UPDATES), Path(run_dir), progress=False).run()
+        return rows_of(Path(run_dir))
+
+
+def read_golden(variant: Variant) -> list[dict]:
+    return [json.loads(line) for line in golden_path(variant).read_text().splitlines()]
+
+
+def differences(got: list[dict], want: list[dict]) -> list[str]:
+    """Every value that differs, in words (empty when every value is equal)."""
+    out = [f"{len(got)} rows, the golden file has {len(want)}"] if len(got) != len(want) else []
+    for g, w in zip(got, want):
+        for key in sorted(g.keys() | w.keys()):
+            if g.get(key) != w.get(key):
+                out.append(f"update {w.get('update')}: {key} is {g.get(key)!r}, "
+                           f"golden {w.get(key)!r}")
+    return out
+
+
+def main(argv: list[str]) -> int:
+    from zone import enable_compilation_cache
+    enable_compilation_cache()
+    command, ids = argv[0], set(argv[1:])
+    chosen = [v for v in GOLDEN_VARIANTS if not ids or v.id in ids]
+    failed = 0
+    for variant in chosen:
+        rows = run_rows(variant)
+        if command == "record":
+            GOLDEN.mkdir(exist_ok=True)
+            golden_path(variant).write_text("".join(json.dumps(r, sort_keys=True) + "\n"
+                                                    for r in rows))
+            print(f"recorded {golden_path(variant).name}: {len(rows)} rows")
+        else:
+            found = differences(rows, read_golden(variant))
+            failed += bool(found)
+            print(f"{variant.id}: {'same' if not found else f'{len(found)} differences'}")
+            for line in found[:20]:
+                print(f"  {line}")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:] or ["check"]))
