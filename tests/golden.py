@@ -5,8 +5,9 @@ to change none of them (``tests/test_golden_metrics.py``).
     python tests/golden.py record [VARIANT_ID ...]     # write tests/golden/<id>.jsonl
     python tests/golden.py check [VARIANT_ID ...]      # compare, printing every difference
 
-Record only on purpose: on the code whose numbers are the reference (the goldens of today were
-recorded on the commit their README line names), never to make a failing check pass.
+Record only on purpose, on the code whose numbers are the reference, never to make a failing
+check pass. Today's files were recorded on commit 0d17b60, the code before the package was laid
+out by job, with this file and ``variants.py`` copied into its checkout.
 """
 
 from __future__ import annotations
