@@ -142,6 +142,19 @@ def test_the_lock_within_one_process(tmp_path):
         assert again.held
 
 
+def test_a_lock_that_cannot_be_written_stops_in_one_line_naming_it(tmp_path, monkeypatch):
+    # A full disk met while the lock records its holder (at a run's very start) once stopped
+    # with "a file: No space left on device" (benchmarks/faults.py found it).
+    from zone.run import lock as lock_module
+
+    def full(fd, data, offset):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    monkeypatch.setattr(lock_module.os, "pwrite", full)
+    with pytest.raises(files.RunFileError, match=rf"{tmp_path / LOCK_NAME}: .*\(ENOSPC\)"):
+        FolderLock(tmp_path, "zone train").acquire()
+
+
 # -- two checkpoints --------------------------------------------------------------------------
 
 def test_a_damaged_latest_checkpoint_falls_back_to_the_previous(reference_run, tmp_path, capsys):

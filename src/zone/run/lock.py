@@ -20,6 +20,8 @@ import time
 import weakref
 from pathlib import Path
 
+from zone.run.files import file_error
+
 LOCK_NAME = ".lock"
 
 
@@ -61,9 +63,13 @@ class FolderLock:
                   f"which is no longer running", file=sys.stderr)
         holder = {"pid": os.getpid(), "host": socket.gethostname(), "what": self.what,
                   "since": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())}
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, json.dumps(holder).encode(), 0)
-        os.fsync(fd)
+        try:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(holder).encode(), 0)
+            os.fsync(fd)
+        except OSError as err:   # a full disk, a read-only place: one line naming the lock
+            os.close(fd)
+            raise file_error(err, self.path) from None
         # Released by ``release``, or when the lock is garbage-collected or the interpreter exits.
         self._release = weakref.finalize(self, _let_go, fd)
         return self
