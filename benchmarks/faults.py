@@ -65,11 +65,18 @@ LOOPS = {
 
 
 def rows(run_dir: Path) -> list[dict]:
+    """The run's metrics rows, timing aside; a torn last line (a kill mid-write, which the
+    resumed run cuts away) is left out."""
     path = run_dir / "metrics.jsonl"
     if not path.exists():
         return []
-    return [{k: v for k, v in json.loads(line).items() if k not in TIMING_FIELDS}
-            for line in path.read_text().splitlines() if line.strip()]
+    out = []
+    for line in path.read_text(errors="replace").splitlines():
+        try:
+            out.append({k: v for k, v in json.loads(line).items() if k not in TIMING_FIELDS})
+        except ValueError:
+            break
+    return out
 
 
 def train(args: list[str]) -> subprocess.Popen:
