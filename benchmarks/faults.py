@@ -18,7 +18,8 @@ For each loop (PAIRED+REJECT+GRAD on the maze; Goal GAN on the point U-maze), at
    a killed run's lock); the file is then removed. After each fault the
    checkpoints left behind must load (``zone.run.files.read_checkpoint_header``), and the run is
    restarted with the same command plus ``--resume``. A fault that comes after the run ended is
-   not counted, and another is drawn.
+   not counted: that run's metrics must equal the reference's, and the run starts over in a
+   fresh folder.
 3. Once the faults are spent, the run is resumed to its end: its metrics must equal the
    reference's line for line, timing fields aside, and no temporary file of a write killed
    half way may be left in its folder.
@@ -188,7 +189,7 @@ def soak_loop(name: str, faults: int, rng: random.Random, root: Path) -> dict:
         print(f"  no small filesystem ({fs.why_not}): full disks skipped", flush=True)
     run_dir = fs.path / "run"
     args = base + ["--run-dir", str(run_dir)]
-    records, landed = [], 0
+    records, landed, ends = [], 0, []
     try:
         while landed < faults:
             kind = rng.choice(kinds)
@@ -206,12 +207,15 @@ def soak_loop(name: str, faults: int, rng: random.Random, root: Path) -> dict:
             if record["landed"] and not record["ok"]:
                 break
             if not record["landed"]:
-                # The run finished: start over in a fresh folder, so the next fault lands.
+                # The run finished between faults: its end must be the uninterrupted one's too;
+                # then it starts over in a fresh folder, so that the next fault lands.
+                ends.append(record["status"] == 0 and rows(run_dir) == reference)
                 shutil.rmtree(run_dir)
                 records.append({"fault": "restart", "landed": False})
         final = subprocess.run([sys.executable, "-m", "zone.cli", "train", *args, "--resume"],
                                capture_output=True, text=True)
-        same = final.returncode == 0 and rows(run_dir) == reference
+        ends.append(final.returncode == 0 and rows(run_dir) == reference)
+        same = all(ends)
         # A write killed half way leaves its temporary file; the resumed writer removes it.
         leftovers = [str(p) for p in (*run_dir.glob(".*.tmp"), *run_dir.glob("*/.*.tmp"))]
     finally:
@@ -220,14 +224,15 @@ def soak_loop(name: str, faults: int, rng: random.Random, root: Path) -> dict:
     counts = {kind: sum(1 for r in records if r.get("landed") and r["fault"] == kind)
               for kind in kinds}
     verdict = "PASS" if same and survived == landed and not leftovers else "FAIL"
-    print(f"  {name}: {survived} of {landed} faults survived ({counts}); the end "
-          f"{'equals' if same else 'DIFFERS from'} the uninterrupted run; "
+    print(f"  {name}: {survived} of {landed} faults survived ({counts}); "
+          f"{sum(ends)} of {len(ends)} ends equal the uninterrupted run's; "
           f"{len(leftovers)} temporary files left behind: {verdict}", flush=True)
     if final.returncode != 0:
         print(f"  the last resume failed: {final.stderr.strip()[-500:]}", flush=True)
     return {"loop": name, "command": base, "uninterrupted_s": round(duration, 1),
             "updates": len(reference), "faults": records, "survived": survived,
-            "landed": landed, "by_kind": counts, "same_end": same, "leftovers": leftovers,
+            "landed": landed, "by_kind": counts, "ends": ends, "same_end": same,
+            "leftovers": leftovers,
             "verdict": verdict,
             "full_disk": fs.mounted}
 
