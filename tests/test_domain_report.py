@@ -11,7 +11,10 @@ import subprocess
 import numpy as np
 import pytest
 
-from zone.report.build import SCORES, Group, Run, _data_uri, build_report, find_runs, group_runs
+from zone.report.build import build_report
+from zone.report.html import data_uri
+from zone.report.runs import Group, Run, find_runs, group_runs
+from zone.report.scores import SCORES
 from zone.report.domain_page import OOD_RETURN, OOD_SUCCESS, by_domain, domain_band, final_summary
 from zone.run import config as config_lib
 from zone.run.config import preset, replace_nested
@@ -99,7 +102,7 @@ def test_the_page_holds_every_section_with_its_figure_embedded(report):
         png = report / "figures" / f"point-mass_{figure}.png"
         assert png.stat().st_size > MIN_FIGURE_BYTES
         assert (report / "figures" / f"point-mass_{figure}.svg").stat().st_size > MIN_FIGURE_BYTES
-        assert _data_uri(png) in page
+        assert data_uri(png) in page
     for heading in ("Out-of-domain success over training", "Figure 8", "In-domain success",
                     "Rejection rate and gradient norm", "Final out-of-domain scores",
                     "The teacher's goals over the domain"):
@@ -207,7 +210,7 @@ def test_each_domain_gets_its_own_section_and_bands(runs, tmp_path):
     assert page.index("<h2 id='point-mass'>") < page.index("<h2 id='walker'>")
     for domain in sections:
         for figure in FIGURES:
-            assert _data_uri(out / "figures" / f"{domain}_{figure}.png") in page
+            assert data_uri(out / "figures" / f"{domain}_{figure}.png") in page
     assert page.count("<summary>config</summary>") == 2 * len(VARIANTS) * len(SEEDS)
 
 

@@ -10,7 +10,7 @@ from zone.curriculum import Curriculum
 from zone.domain_curriculum import DomainCurriculum
 from zone.domain_goalgan import DomainGoalGAN
 from zone.goal_curriculum import GoalCurriculum
-from zone.report.build import Group, Run, base_of
+from zone.report.runs import Group, Run, base_of
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
 from zone.teachers import registry

@@ -132,7 +132,8 @@ def test_each_variant_keeps_one_colour_and_the_rejection_panel_has_every_variant
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from zone.report.build import Group, Run, _band_plot, group_colours
+    from zone.report.figures import band_plot, group_colours
+    from zone.report.runs import Group, Run
 
     def run(variant, seed, with_rejection):
         algo, _, zone = variant.partition("+")
@@ -147,8 +148,8 @@ def test_each_variant_keeps_one_colour_and_the_rejection_panel_has_every_variant
     assert colours["paired"] == "black" and colours["paired+reject"] == "tab:red"
     assert colours["paired+grad"] == "tab:blue" and colours["paired+reject+grad"] == "tab:purple"
     fig, (solve, reject) = plt.subplots(1, 2)
-    _band_plot(solve, groups, "eval/Maze/solve_rate", colours)
-    _band_plot(reject, groups, "zone/rejection_rate", colours)
+    band_plot(solve, groups, "eval/Maze/solve_rate", colours)
+    band_plot(reject, groups, "zone/rejection_rate", colours)
     from matplotlib.colors import to_hex
     solve_lines = {line.get_label(): to_hex(line.get_color()) for line in solve.lines}
     reject_lines = {line.get_label(): to_hex(line.get_color()) for line in reject.lines}

@@ -152,7 +152,8 @@ def test_a_run_in_progress_with_a_torn_last_line_beside_a_longer_one(tmp_path):
     # Each seed's own last evaluation counts: (0.98 + 0.6) / 2.
     assert table_cells(page, "Final held-out solve rate", "paired")[0].startswith("0.79 [")
     # The band stops where the shorter seed stops.
-    from zone.report.build import find_runs, group_runs, seed_band
+    from zone.report.runs import find_runs, group_runs
+    from zone.report.scores import seed_band
 
     (group,) = group_runs(find_runs([tmp_path / "runs"])[0])
     band = seed_band(group, solve_key("Maze"))
@@ -214,12 +215,13 @@ def test_a_single_seeds_curve_has_no_band(tmp_path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from zone.report.build import Group, Run, _band_plot
+    from zone.report.figures import band_plot
+    from zone.report.runs import Group, Run
 
     rows = maze_rows([0.2, 0.5, 0.7])
     group = Group("paired", [Run(tmp_path, {"seed": 0}, {}, rows)])
     fig, ax = plt.subplots()
-    _band_plot(ax, [group], solve_key("Maze"), {"paired": "black"})
+    band_plot(ax, [group], solve_key("Maze"), {"paired": "black"})
     assert [line.get_label() for line in ax.lines] == ["paired (n=1)"]
     assert not ax.collections                          # no band of zero width
     plt.close(fig)
@@ -231,19 +233,18 @@ def test_a_single_seeds_curve_has_no_band(tmp_path):
 @pytest.fixture
 def figure_lines(monkeypatch):
     """Every line of every figure the pages save, as (figure, line label, marker, points)."""
-    from zone.report import build as build_module
-    from zone.report import domain_page, goal_page
+    from zone.report import domain_page, figures, goal_page, maze_page
 
     seen = []
-    original = build_module._figure_files
+    original = figures.figure_files
 
     def recording(fig, out, name):
         seen.extend((name, line.get_label(), line.get_marker(), len(line.get_xdata()))
                     for ax in fig.axes for line in ax.lines)
         return original(fig, out, name)
 
-    for module in (build_module, goal_page, domain_page):
-        monkeypatch.setattr(module, "_figure_files", recording)
+    for module in (maze_page, goal_page, domain_page):
+        monkeypatch.setattr(module, "figure_files", recording)
     return seen
 
 
@@ -287,7 +288,7 @@ def test_a_curve_of_several_points_has_no_markers(tmp_path, figure_lines):
 
 
 def test_the_last_quarter_is_the_last_ceil_n_over_4_evaluations():
-    from zone.report.build import last_quarter_mean
+    from zone.report.scores import last_quarter_mean
 
     for n in range(1, 10):
         values = np.arange(1.0, n + 1)

@@ -8,7 +8,8 @@ import re
 import numpy as np
 import pytest
 
-from zone.report.build import all_evaluations_mean, build_report
+from zone.report.build import build_report
+from zone.report.scores import all_evaluations_mean
 from zone.report.tables import (Table, comparisons, early_share, markdown_table, whole_run)
 from zone.run.config import preset, replace_nested, save
 

@@ -14,10 +14,12 @@ from pathlib import Path
 import numpy as np
 
 from zone.envs.domains.worlds import NAMES as DOMAINS
-from zone.report.build import (SMOOTHING, Band, Group, Run, _band_plot, _figure_files, _img,
-                               base_of, cell, final_value, group_colours, improvement_ci,
-                               iqm_ci, mean_ci, runs_table, score_table, seed_band, seed_scores,
-                               three_points)
+from zone.report.figures import SMOOTHING, band_plot, figure_files, group_colours
+from zone.report.html import cell, img, runs_table, score_table
+from zone.report.runs import Group, Run, base_of, three_points
+from zone.report.scores import (Band, final_value, improvement_ci, iqm_ci, mean_ci, seed_band,
+                                seed_scores)
+from zone.report.tables import held_out_tables, html_table, training_tables, whole_run
 
 OOD_SUCCESS, OOD_RETURN = "eval/ood/success", "eval/ood/return"
 IN_SUCCESS = "eval/in/success"
@@ -84,8 +86,8 @@ def final_summary(group: Group, base: Group | None, score=final_value) -> dict:
 
 
 def _domain_band_plot(ax, groups: list[Group], key: str, colours: dict[str, str], smooth=1):
-    """The maze page's ``_band_plot`` with ``domain_band``: the seeds' mean steps as x."""
-    _band_plot(ax, groups, key, colours, smooth, band_of=domain_band,
+    """The maze page's ``band_plot`` with ``domain_band``: the seeds' mean steps as x."""
+    band_plot(ax, groups, key, colours, smooth, band_of=domain_band,
                xlabel="environment steps (protagonist, mean over seeds)")
 
 
@@ -113,7 +115,7 @@ def _panels(groups: list[Group], panels, out: Path, name: str, title: str, smoot
             ax.text(0.5, 0.5, f"{key}: not logged by these runs (yet)", ha="center",
                     transform=ax.transAxes)
     fig.suptitle(title, fontsize=10)
-    return _figure_files(fig, out, name)
+    return figure_files(fig, out, name)
 
 
 def domain_figures(domain: str, groups: list[Group], out: Path) -> dict[str, Path]:
@@ -168,7 +170,7 @@ def _goal_pictures(groups: list[Group]) -> list[str]:
         if chosen:
             parts.append(
                 f"<h4>{html.escape(group.name)} (seed {group.runs[0].seed})</h4>" + "".join(
-                    f"<figure class='levels'>{_img(p, p.stem)}<figcaption>up to round "
+                    f"<figure class='levels'>{img(p, p.stem)}<figcaption>up to round "
                     f"{int(p.stem.split('_')[1])}</figcaption></figure>" for p in chosen))
     return parts or ["<p>No goal pictures yet.</p>"]
 
@@ -176,7 +178,6 @@ def _goal_pictures(groups: list[Group]) -> list[str]:
 def domain_tables(domain: str, groups: list[Group]) -> list:
     """One domain's comparison tables: out-of-domain success and return, every variant against
     every other, and the ZONE diagnostics over all rounds."""
-    from zone.report.tables import held_out_tables, training_tables, whole_run
     return (held_out_tables(groups, [OOD_SUCCESS], f"{domain}: OOD success")
             + held_out_tables(groups, [OOD_RETURN], f"{domain}: OOD return")
             + training_tables(groups, [
@@ -186,17 +187,16 @@ def domain_tables(domain: str, groups: list[Group]) -> list:
 
 def domain_section(domain: str, groups: list[Group], out: Path, tables: list) -> list[str]:
     """One domain's part of the page, with its comparison ``tables``."""
-    from zone.report.tables import html_table
     figures = domain_figures(domain, groups, out)
     return [f"<h2 id='{html.escape(domain)}'>{html.escape(domain)}</h2>",
             "<h3>Out-of-domain success over training (Figures 3 and 4)</h3>"
-            + _img(figures["ood_success"], f"{domain} OOD success", "60%"),
+            + img(figures["ood_success"], f"{domain} OOD success", "60%"),
             "<h3>Out-of-domain return and success (Figure 8)</h3>"
-            + _img(figures["return_success"], f"{domain} OOD return and success"),
+            + img(figures["return_success"], f"{domain} OOD return and success"),
             "<h3>In-domain success over training</h3>"
-            + _img(figures["in_success"], f"{domain} in-domain success", "60%"),
+            + img(figures["in_success"], f"{domain} in-domain success", "60%"),
             "<h3>Rejection rate and gradient norm (Figures 6 and 7)</h3>"
-            + _img(figures["zone"], f"{domain} ZONE diagnostics"),
+            + img(figures["zone"], f"{domain} ZONE diagnostics"),
             "<h3>Final out-of-domain scores</h3>" + final_table(groups),
             "<h3>Every variant against every other</h3>" + "".join(html_table(t) for t in tables),
             "<h3>The teacher's goals over the domain (green box: the teacher's; grey: the test "

@@ -12,9 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from zone.report.build import (SMOOTHING, Group, _band_plot, _figure_files, _img, base_of, cell,
-                               group_colours, improvement_cell, iqm_ci, mean_ci, runs_table,
-                               score_table, seed_scores, three_points)
+from zone.envs.goals import render as goal_figures
+from zone.report.figures import SMOOTHING, band_plot, figure_files, group_colours
+from zone.report.html import cell, img, improvement_cell, runs_table, score_table
+from zone.report.runs import Group, base_of, three_points
+from zone.report.scores import iqm_ci, mean_ci, seed_scores
+from zone.report.tables import held_out_tables, html_table, training_tables, whole_run
 
 COVERAGE = "eval/coverage"
 REJECTION = "zone/rejection_rate"
@@ -28,18 +31,18 @@ def _curves(groups: list[Group], out: Path) -> Path:
     (out / "figures").mkdir(parents=True, exist_ok=True)
     colours = group_colours(groups)
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
-    _band_plot(axes[0], groups, COVERAGE, colours)
+    band_plot(axes[0], groups, COVERAGE, colours)
     axes[0].set_title("coverage of the evaluation grid")
     axes[0].set_ylabel("coverage")
     axes[0].set_ylim(-0.02, 1.02)
-    _band_plot(axes[1], groups, REJECTION, colours, SMOOTHING)
+    band_plot(axes[1], groups, REJECTION, colours, SMOOTHING)
     axes[1].set_title(f"share of the usable goals outside the zone (running mean over {SMOOTHING})")
     for ax in axes:
         ax.set_xlabel("environment steps (student)")
         if ax.lines:
             ax.legend(fontsize=7)
     fig.suptitle("Coverage and rejection rate (mean and 95% bootstrap interval over seeds)")
-    return _figure_files(fig, out, "coverage")
+    return figure_files(fig, out, "coverage")
 
 
 def _heat_map(group: Group, out: Path) -> Path | None:
@@ -47,7 +50,6 @@ def _heat_map(group: Group, out: Path) -> Path | None:
     import matplotlib.pyplot as plt
 
     from zone.envs.goals import worlds
-    from zone.report import goals as goal_figures
 
     records = sorted((group.runs[0].path / "images").glob("coverage_*.json"))
     if not records:
@@ -58,12 +60,11 @@ def _heat_map(group: Group, out: Path) -> Path | None:
     goal_figures.draw_coverage(ax, scene, record["goals"], record["success"])
     ax.set_title(f"{group.name}: coverage {np.mean(record['success']):.2f} at update "
                  f"{record['update']}", fontsize=8)
-    return _figure_files(fig, out, f"heat_{group.name}")
+    return figure_files(fig, out, f"heat_{group.name}")
 
 
 def goal_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
     """The page's parts (HTML strings) for goal-world groups, and its comparison tables."""
-    from zone.report.tables import held_out_tables, html_table, training_tables, whole_run
     names = [g.name for g in groups]
     curves = _curves(groups, out)
     parts = [f"<h1>zone report: goal worlds</h1><p>{len(groups)} variants, "
@@ -71,7 +72,7 @@ def goal_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
              f"intervals over seeds. Coverage is the mean success over the world's evaluation "
              f"grid (every free cell split into 4x4 sub-cells, 2 episodes of 400 steps each).</p>",
              "<h2>Coverage and rejection rate over training (Figures 4 and 7)</h2>"
-             + _img(curves, "coverage")]
+             + img(curves, "coverage")]
 
     def coverage(group, score):
         """The mean and IQM coverage over seeds, and the probability of improvement over the
@@ -96,7 +97,7 @@ def goal_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
     for group in groups:
         chosen = three_points(group, "goals_*.png")
         parts.append(f"<h3>{html.escape(group.name)} (seed {group.runs[0].seed})</h3>" + "".join(
-            f"<figure class='levels'>{_img(p, p.stem)}</figure>" for p in chosen))
+            f"<figure class='levels'>{img(p, p.stem)}</figure>" for p in chosen))
 
     parts.append("<h2>The coverage grid and the final student's paths</h2>")
     for group in groups:
@@ -105,6 +106,6 @@ def goal_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
                     if p is not None and p.exists()]
         if pictures:
             parts.append(f"<h3>{html.escape(group.name)} (seed {group.runs[0].seed})</h3>" + "".join(
-                f"<figure class='levels'>{_img(p, p.stem)}</figure>" for p in pictures))
+                f"<figure class='levels'>{img(p, p.stem)}</figure>" for p in pictures))
     parts.append(runs_table(groups))
     return parts, tables

@@ -22,8 +22,9 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from zone.report.build import (EARLY_SHARE, MIN_SEEDS, SCORES, SINGLE_SEED, Group,
-                               improvement_ci, iqm_ci, score_matrix, series)
+from zone.report.runs import Group, series
+from zone.report.scores import (EARLY_SHARE, MIN_SEEDS, SCORES, SINGLE_SEED, improvement_ci, iqm_ci,
+                                score_matrix)
 
 TABLES_NAME = "tables.md"
 

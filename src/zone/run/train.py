@@ -529,29 +529,30 @@ class Trainer:
         goal domain's goals of the rounds since the last picture."""
         if run.config.is_domain_world:
             from zone.envs.domains import worlds
-            from zone.report.domains import domain_goals_png
+            from zone.envs.domains.render import domain_goals_png
             since = update - run.config.images_every
             rows = [row for row in run.goals.read() if row["update"] > since]
             goals = np.concatenate([np.asarray(row["goals"]) for row in rows])
             accept = np.concatenate([np.asarray(row["accept"]) for row in rows])
-            domain_goals_png(worlds.scene(run.config.world), goals, accept,
-                             run.run_dir / "images" / f"goals_{update:07d}.png",
-                             f"rounds {max(since, 0) + 1}-{update}")
+            write_atomic(run.run_dir / "images" / f"goals_{update:07d}.png",
+                         domain_goals_png(worlds.scene(run.config.world), goals, accept,
+                                          f"rounds {max(since, 0) + 1}-{update}"))
             return
         if not run.config.is_goal_world:
             write_atomic(run.run_dir / "images" / f"levels_{update:07d}.png",
                          png_bytes(level_grid(tasks)))
             return
         from zone.envs.goals import worlds
-        from zone.report.goals import goal_map_png
-        goal_map_png(worlds.scene(run.config.world), tasks.goals, tasks.labels, tasks.valid,
-                     run.run_dir / "images" / f"goals_{update:07d}.png", f"update {update}")
+        from zone.envs.goals.render import goal_map_png
+        write_atomic(run.run_dir / "images" / f"goals_{update:07d}.png",
+                     goal_map_png(worlds.scene(run.config.world), tasks.goals, tasks.labels,
+                                  tasks.valid, f"update {update}"))
 
     def _save_trajectories(self, i: int, run: _SeedRun) -> Path:
         import matplotlib.pyplot as plt
 
         from zone.envs.goals import worlds
-        from zone.report import goals as goal_figures
+        from zone.envs.goals import render as goal_figures
 
         config, student = run.config, self.seed_state(i).protagonist
         world = goal_world(config, config.goals.eval_horizon)
@@ -567,7 +568,9 @@ class Trainer:
             paths.append(np.stack([world.position(s) for s in states]))
         fig, ax = plt.subplots(figsize=(3.2, 3.2))
         goal_figures.draw_trajectories(ax, worlds.scene(config.world), paths, picks, world.eps)
-        return goal_figures.save(fig, run.run_dir / "images" / "final_trajectories.png")
+        path = run.run_dir / "images" / "final_trajectories.png"
+        write_atomic(path, goal_figures.figure_png(fig))
+        return path
 
     def _coverage(self, key, update: int, i: int) -> dict:
         config, student = self.runs[i].config, self.seed_state(i).protagonist

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 from flax import struct
 
 from zone.envs.base import Box, Discrete
-from zone.envs.maze.env import EMPTY, GOAL, GREEN, GREY, NUM_DIRECTIONS, WALL
+from zone.envs.maze.rules import EMPTY, GOAL, GREEN, GREY, NUM_DIRECTIONS, WALL
 from zone.envs.maze.level import Level
 
 # Marks the goal and agent as not yet placed.

@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zone.envs.maze.env import DIR_TO_VEC, NUM_DIRECTIONS
+from zone.envs.maze.rules import DIR_TO_VEC, NUM_DIRECTIONS
 from zone.envs.maze.level import Level
 
 

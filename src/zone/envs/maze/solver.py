@@ -12,7 +12,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from zone.envs.maze.env import DIRECTION_STEPS, GOAL_REWARD_DECAY, NUM_DIRECTIONS
+from zone.envs.maze.rules import DIRECTION_STEPS, GOAL_REWARD_DECAY, NUM_DIRECTIONS
 from zone.envs.maze.level import Level
 
 UNREACHABLE = jnp.iinfo(jnp.int32).max // 2

@@ -3,15 +3,13 @@ test region (the paper's Figure 2 h-k, with the goals a run proposed)."""
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from zone.report.goals import BAD, GOOD, UNLABELLED, save  # noqa: E402
+from zone.envs.goals.render import BAD, GOOD, UNLABELLED, figure_png  # noqa: E402
 
 BOX_COLOUR, TEST_COLOUR = "#c7e9c0", "#d9d9d9"
 
@@ -48,8 +46,9 @@ def draw_domain_goals(ax, scene, goals, accept=None) -> None:
     ax.legend(loc="upper right", fontsize=5)
 
 
-def domain_goals_png(scene, goals, accept, path: Path, title: str = "") -> Path:
+def domain_goals_png(scene, goals, accept, title: str = "") -> bytes:
+    """The domain with goals (N, 2) coloured by REJECT's verdict, as PNG bytes."""
     fig, ax = plt.subplots(figsize=(3.2, 3.2))
     draw_domain_goals(ax, scene, goals, accept)
     ax.set_title(title, fontsize=8)
-    return save(fig, path)
+    return figure_png(fig)

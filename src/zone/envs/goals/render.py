@@ -1,22 +1,20 @@
 """Pictures of a goal world (matplotlib): the world with goals coloured by label, the coverage
 grid as a heat map, and the student's trajectories towards a few goals.
 
-Each function draws a world's ``zone.envs.goals.worlds.Scene`` (its walls, bounds and coverage
-cell) on a given axes (so the report can arrange them); ``save`` writes a figure atomically as PNG.
+Each ``draw_*`` function draws a world's ``zone.envs.goals.worlds.Scene`` (its walls, bounds and
+coverage cell) on a given axes, so the report can arrange them; ``figure_png`` encodes a figure as
+PNG bytes for the caller to write (the trainer writes atomically).
 """
 
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-
-from zone.run.files import write_atomic  # noqa: E402
 
 WALL_COLOUR = "0.35"
 GOOD, BAD, UNLABELLED = "tab:green", "tab:red", "0.6"
@@ -68,17 +66,17 @@ def draw_trajectories(ax, scene, paths, goals, eps: float) -> None:
     ax.plot([0], [0], "k.", ms=6)
 
 
-def save(fig, path: Path) -> Path:
-    """Writes ``fig`` as a PNG at ``path`` (atomically) and closes it."""
+def figure_png(fig) -> bytes:
+    """``fig`` encoded as PNG (the figure is closed)."""
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=120, bbox_inches="tight")
     plt.close(fig)
-    write_atomic(Path(path), buffer.getvalue())
-    return Path(path)
+    return buffer.getvalue()
 
 
-def goal_map_png(scene, goals, labels, valid, path: Path, title: str = "") -> Path:
+def goal_map_png(scene, goals, labels, valid, title: str = "") -> bytes:
+    """The world with goals (N, 2) coloured by label, as PNG bytes."""
     fig, ax = plt.subplots(figsize=(3.2, 3.2))
     draw_goals(ax, scene, goals, labels, valid)
     ax.set_title(title, fontsize=8)
-    return save(fig, path)
+    return figure_png(fig)
