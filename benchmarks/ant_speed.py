@@ -21,11 +21,11 @@ import mujoco
 import numpy as np
 from mujoco import rollout as mujoco_rollout
 
-from zone import rollout
+from zone.learners import rollout
 from zone.bench import machine
 from zone.envs.goals.ant import ANT_TASKS, build_model
 from zone.envs.goals.native import AntNative
-from zone.mlp import GaussianMLPPolicy
+from zone.nets.mlp import GaussianMLPPolicy
 
 MJX_ENVS = 64
 MJX_STEPS = 50

@@ -12,10 +12,10 @@ floor that the FLOP count and the measured 2048^3 product rate give.
 import jax
 import jax.numpy as jnp
 
-from zone import ppo
+from zone.learners import ppo
 from zone.scores import gradient_norms
 from zone.bench import PAIRED_BENCHMARKS, _time, machine, matmul_rate, update_flops
-from zone.curriculum import student_at
+from zone.curricula.on_policy import student_at
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
 

@@ -9,10 +9,10 @@ against the floor that the matrix-product FLOPs and the measured product rates g
 import jax
 import jax.numpy as jnp
 
-from zone import ppo, rollout
+from zone.learners import ppo, rollout
 from zone.bench import (DR_BENCHMARKS, _time, machine, matmul_rate, student_flops_per_transition,
                          update_flops)
-from zone.lstm import LSTMCarry, lstm_recurrence
+from zone.nets.lstm import LSTMCarry, lstm_recurrence
 from zone.run.config import preset, replace_nested
 from zone.run.train import build_curriculum
 

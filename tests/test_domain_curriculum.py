@@ -1,5 +1,5 @@
-"""PAIRED with SAC students on the goal domains (zone.domain_curriculum): what REJECT keeps out of
-the protagonist's replay buffer, the students' episodes and returns recomputed from their
+"""PAIRED with SAC students on the goal domains (zone.curricula.off_policy_goals): what REJECT
+keeps out of the protagonist's replay buffer, the students' episodes and returns recomputed from their
 transitions, GRAD's product, both difficulty measures, the teacher's box and buffer, every
 variant end to end at a tiny size, determinism and resume."""
 
@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.domain_curriculum import (ANTAGONIST, PROTAGONIST, DomainCurriculum,
+from zone.curricula.off_policy_goals import (ANTAGONIST, PROTAGONIST, DomainCurriculum,
                                     DomainLoopSettings, Episodes, play)
 from zone.envs.domains.point_mass import PointMassDomain
 from zone.learners import replay

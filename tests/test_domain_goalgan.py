@@ -1,5 +1,5 @@
-"""Goal GAN on the goal domains as CuSP runs it (zone.teachers.domain_gan, zone.domain_goalgan):
-the GAN's box, FIFO and proposals, its full-batch training, the rounds (evaluation rounds cycle
+"""Goal GAN on the goal domains as CuSP runs it (zone.teachers.domain_gan,
+zone.curricula.goal_rounds): the GAN's box, FIFO and proposals, its full-batch training, the rounds (evaluation rounds cycle
 through the list, training rounds label and retrain), REJECT's training list, and the variants
 end to end with resume."""
 
@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.domain_goalgan import DomainGANLoopSettings, DomainGoalGAN, first_copies
+from zone.curricula.goal_rounds import DomainGANLoopSettings, DomainGoalGAN, first_copies
 from zone.envs.domains.point_mass import PointMassDomain
 from zone.learners.sac import SAC, SACConfig
 from zone.run.config import preset, replace_nested

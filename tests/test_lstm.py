@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
+from zone.nets.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
 
 
 def _grads(recurrence, gates, w_hh, resets, carry):

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.nets import (PatchConv, StudentConfig, TeacherNetConfig, count_params, make_student,
+from zone.nets.maze import (PatchConv, StudentConfig, TeacherNetConfig, count_params, make_student,
                        make_teacher_net, orthogonal)
 from zone.envs.maze.editor import EditorObservation
 from zone.envs.maze.env import Observation

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from zone import zpd
-from zone.curriculum import Curriculum, TaskScores, ZoneSettings, student_at
+from zone.curricula.on_policy import Curriculum, TaskScores, ZoneSettings, student_at
 from zone.scores import regret
-from zone.nets import TeacherNetConfig
-from zone.ppo import PPOConfig
-from zone.rollout import EpisodeStats, Trajectory, episode_stats
+from zone.nets.maze import TeacherNetConfig
+from zone.learners.ppo import PPOConfig
+from zone.learners.rollout import EpisodeStats, Trajectory, episode_stats
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import Trainer, build_curriculum
 from zone.teachers.paired import PAIREDConfig, PAIREDTeacher

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.ppo import ADVANTAGE_EPS, PPOConfig, gae, make_batch
+from zone.learners.ppo import ADVANTAGE_EPS, PPOConfig, gae, make_batch
 
 # Two envs, four steps, gamma 0.9, lambda 0.8. Env 0 is cut by the time limit at t=1 and its
 # next episode is still running when the rollout ends at t=3. Env 1 reaches the goal at t=2
@@ -102,7 +102,7 @@ def test_gae_with_lambda_one_is_discounted_return_minus_value():
 
 
 def test_advantages_are_normalised_as_the_reference_does():
-    from zone.rollout import RolloutEnd, Trajectory
+    from zone.learners.rollout import RolloutEnd, Trajectory
 
     rng = np.random.default_rng(1)
     shape = (5, 3)

@@ -10,10 +10,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.curriculum import TaskScores, student_metrics
+from zone.curricula.on_policy import TaskScores, student_metrics
 from zone.envs.base import NEW_EPISODE_STREAM, with_new_episodes
 from zone.envs.maze.env import Maze
-from zone.rollout import EpisodeStats, collect_on_tasks, episode_stats
+from zone.learners.rollout import EpisodeStats, collect_on_tasks, episode_stats
 from zone.run.config import TrainConfig, preset, replace_nested
 from zone.run.train import _criterion, build_curriculum
 from zone.teachers.dr import DomainRandomisation, DRConfig
@@ -40,7 +40,7 @@ REFERENCE_SETTINGS = [
     ("entropy_coef", 0.0, ("ppo.entropy_coef",), 0.0),
     ("adv_entropy_coef", 0.0, ("paired.ppo.entropy_coef",), 0.0),
     ("recurrent_hidden_size", 256, ("student.lstm_size", "paired.net.lstm_size"), 256),
-    # handle_timelimits=true: a time-limit cut still ends with value 0 (see zone.ppo), and
+    # handle_timelimits=true: a time-limit cut still ends with value 0 (see zone.learners.ppo), and
     # done is forced at every rollout's last step.
     ("handle_timelimits", True, both("bootstrap_time_limits") + both("bootstrap_rollout_end"), False),
     # arguments.py defaults
@@ -226,7 +226,7 @@ def test_episode_success_rate_is_over_the_episodes_finished_on_the_level():
     solved = np.zeros((10, 1), bool)
     solved[[2, 8]] = True
     rewards = np.where(solved, 0.9, 0.0)
-    from zone.rollout import Trajectory
+    from zone.learners.rollout import Trajectory
     z = jnp.zeros((10, 1))
     trajectory = Trajectory(obs=z, resets=z.astype(bool), actions=z.astype(jnp.int32), log_probs=z,
                             values=z, rewards=jnp.asarray(rewards), done=jnp.asarray(done),

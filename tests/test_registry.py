@@ -6,10 +6,10 @@ import itertools
 
 import pytest
 
-from zone.curriculum import Curriculum
-from zone.domain_curriculum import DomainCurriculum
-from zone.domain_goalgan import DomainGoalGAN
-from zone.goal_curriculum import GoalCurriculum
+from zone.curricula.on_policy import Curriculum
+from zone.curricula.off_policy_goals import DomainCurriculum
+from zone.curricula.goal_rounds import DomainGoalGAN
+from zone.curricula.goal_lists import GoalCurriculum
 from zone.report.runs import Group, Run, base_of
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum

@@ -10,8 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone import ppo, rollout, scores as scores_lib, zpd
-from zone.curriculum import TaskScores
+from zone import scores as scores_lib, zpd
+from zone.learners import ppo, rollout
+from zone.curricula.on_policy import TaskScores
 from zone.envs.maze.level import index
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.files import MetricsLog

@@ -1,5 +1,5 @@
 """TRPO (zone.learners.trpo), rllab's linear baseline (zone.learners.baselines) and the Gaussian
-MLP policy (zone.mlp), each against an independent oracle: numpy's linear algebra, the analytic
+MLP policy (zone.nets.mlp), each against an independent oracle: numpy's linear algebra, the analytic
 Fisher matrix of a linear-Gaussian policy, closed-form Gaussian formulas, a transcription of
 rllab's per-path sample processing, and a tiny task that TRPO must learn."""
 
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from zone.learners import baselines, trpo
-from zone.mlp import GaussianMLPPolicy
+from zone.nets.mlp import GaussianMLPPolicy
 
 # Large enough that a Fisher product without it would fail the comparisons below.
 DAMPING = 0.1

@@ -6,7 +6,8 @@ import numpy as np
 import optax
 import pytest
 
-from zone import ppo, rollout, scores, zpd
+from zone import scores, zpd
+from zone.learners import ppo, rollout
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
 
@@ -85,7 +86,7 @@ def test_grad_scores_equal_separate_gradients():
 
 
 def _small_curriculum(**kwargs):
-    from zone.curriculum import Curriculum, ZoneSettings
+    from zone.curricula.on_policy import Curriculum, ZoneSettings
     config = replace_nested(TrainConfig(), {"maze": {"height": 5, "width": 5, "max_steps": 12},
                                             "dr": {"num_walls": 3}, "student": {"lstm_size": 16},
                                             "ppo": {"num_steps": 16}})

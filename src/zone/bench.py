@@ -41,7 +41,7 @@ import jax.numpy as jnp
 
 from zone.envs.maze.editor import Editor
 from zone.envs.maze.env import NUM_ACTIONS, Maze
-from zone.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
+from zone.nets.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
 from zone.run.config import TrainConfig, preset, replace_nested
 from zone.run.train import build_curriculum, updates_for
 
@@ -260,7 +260,7 @@ def point_steps_per_second(num_envs: int, wall_contacts: bool, num_steps: int = 
 
 def goal_rollout_rate(config: TrainConfig) -> float:
     """Student steps/s of one training rollout of the Goal GAN student, policy in the loop."""
-    from zone import rollout
+    from zone.learners import rollout
 
     curriculum = build_curriculum(config)
     state = curriculum.init(jax.random.PRNGKey(0))

@@ -17,7 +17,7 @@ import numpy as np
 
 from zone.envs.maze import prefabs
 from zone.envs.maze.env import Maze
-from zone.rollout import add_time_axis
+from zone.learners.rollout import add_time_axis
 
 
 def act(key, policy, greedy: bool):

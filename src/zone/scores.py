@@ -4,7 +4,7 @@ A teacher names the score it uses: PAIRED pays regret, PLR and ACCEL rank their 
 positive value loss or MaxMC, SFL keeps the levels of highest learnability; GRAD's score is the
 per-task gradient norm, which ``zone.zpd.teacher_reward`` combines with any of the others.
 Every function works on per-task arrays, the task axis last: (K,) results, or (T, K) rollouts
-time first as ``zone.rollout`` stores them.
+time first as ``zone.learners.rollout`` stores them.
 
 Positive value loss and MaxMC average over the episodes a rollout finished, each episode's
 steps first averaged over its own length (as JaxUED and minimax score levels), so that a level
@@ -25,7 +25,7 @@ import optax
 
 def regret(protagonist, antagonist, clip: bool = True) -> jax.Array:
     """PAIRED's regret per task (K,): the antagonist's best return over its finished episodes
-    minus the protagonist's mean return over its own (``zone.rollout.EpisodeStats`` each; 0
+    minus the protagonist's mean return over its own (``zone.learners.rollout.EpisodeStats`` each; 0
     for a student with none), clipped at 0."""
     value = antagonist.max_return - protagonist.mean_return
     return jnp.maximum(value, 0.0) if clip else value

@@ -23,7 +23,7 @@ What it reproduces, file by file (rllab-curriculum's vendored theano rllab):
   normalisation. ``batchsize=None``: ``iterate_minibatches_generic`` yields one batch of all
   samples (its shuffle only reorders them). ``predict`` is the de-normalised mean.
 - ``rllab/core/network.py``, class ``MLP``: every layer Glorot-uniform (``LI.GlorotUniform()``,
-  gain 1) with zero biases (``LI.Constant(0.)``), here through ``zone.mlp.MLP``.
+  gain 1) with zero biases (``LI.Constant(0.)``), here through ``zone.nets.mlp.MLP``.
 - ``rllab/distributions/diagonal_gaussian.py``, ``DiagonalGaussian``: ``log_likelihood_sym`` and
   ``kl_sym``, the latter with 1e-8 added to the denominator 2 sigma_new^2.
 - ``rllab/optimizers/penalty_lbfgs_optimizer.py``, ``PenaltyLbfgsOptimizer`` with its defaults:
@@ -83,7 +83,7 @@ import numpy as np
 import optax
 from flax import struct
 
-from zone.mlp import MLP
+from zone.nets.mlp import MLP
 
 # GaussianMLPRegressor's defaults: hidden sizes, trust region size (step_size), std at start.
 HIDDEN_SIZES = (32, 32)

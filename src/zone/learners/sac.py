@@ -87,7 +87,7 @@ import optax
 from flax import struct
 
 from zone.learners.replay import Transition
-from zone.mlp import MLP
+from zone.nets.mlp import MLP
 
 # Twin critics (critic.py:30-31), stacked on a leading axis.
 NUM_CRITICS = 2

@@ -326,7 +326,7 @@ class TRPOState:
 class TRPOLearner:
     """TRPO with a baseline, as a learner: ``init(key, params) -> TRPOState``;
     ``update(key, state, trajectory, end, mask=None) -> (state, metrics)`` from a rollout's
-    ``zone.rollout.Trajectory`` (T, B) over flat observations (T, B, obs_dim).
+    ``zone.learners.rollout.Trajectory`` (T, B) over flat observations (T, B, obs_dim).
 
     ``baseline``: rllab's linear feature baseline (``baselines.LinearBaseline``, the point maze's
     and the maze Ant's) or its Gaussian MLP baseline (``mlp_baseline.GaussianMLPBaseline``, the

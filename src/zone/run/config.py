@@ -22,8 +22,8 @@ from zone.envs.domains import worlds as domain_worlds
 from zone.envs.goals import worlds as goal_worlds
 from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
-from zone.nets import StudentConfig
-from zone.ppo import PPOConfig
+from zone.nets.maze import StudentConfig
+from zone.learners.ppo import PPOConfig
 from zone.run import validate
 from zone.teachers.domain_gan import DomainGANConfig
 from zone.teachers.dr import DRConfig
@@ -89,7 +89,7 @@ WORLDS = ("maze",) + GOAL_WORLDS + DOMAIN_WORLDS
 
 @dataclass(frozen=True)
 class DomainsConfig:
-    """The rounds on a goal domain (``zone.domain_curriculum``): CuSP's settings."""
+    """The rounds on a goal domain (``zone.curricula.off_policy_goals``): CuSP's settings."""
 
     horizon: Optional[int] = None
     """the episodes' length, training and evaluation (None: the domain's, 1000 for the point

@@ -26,12 +26,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from zone.curriculum import Curriculum, CurriculumState, ZoneSettings
+from zone.curricula.on_policy import Curriculum, CurriculumState, ZoneSettings
 from zone.envs.maze.env import Maze
 from zone.envs.maze.render import gif_bytes, level_grid, png_bytes, render_state
 from zone.evaluate import domain_evaluation, episode_states, evaluate, goal_success_rates
 from zone.envs.maze import prefabs
-from zone.nets import make_student
+from zone.nets.maze import make_student
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
 from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, GOALS_NAME, METRICS_NAME, RUN_INFO_NAME,
@@ -52,8 +52,9 @@ TIMING_FIELDS = ("sps", "time")
 
 def build_curriculum(config: TrainConfig):
     """The curriculum a config describes: its world, teacher, students and ZONE techniques
-    (``zone.curriculum.Curriculum`` on the maze, ``zone.goal_curriculum.GoalCurriculum`` on a
-    goal world)."""
+    (``zone.curricula.on_policy.Curriculum`` on the maze, ``zone.curricula.goal_lists.
+    GoalCurriculum`` on a goal world, the ``off_policy_goals`` or ``goal_rounds`` loop on a goal
+    domain)."""
     if config.is_goal_world:
         return build_goal_curriculum(config)
     if config.is_domain_world:
@@ -111,10 +112,10 @@ def coverage_grid(key, config: TrainConfig, curriculum, params, episodes: int | 
 
 def build_goal_curriculum(config: TrainConfig):
     """Goal GAN's outer loop on a goal world, with a TRPO (or PPO) student."""
-    from zone.goal_curriculum import GoalCurriculum, GoalLoopSettings
+    from zone.curricula.goal_lists import GoalCurriculum, GoalLoopSettings
     from zone.learners.trpo import TRPOLearner
-    from zone.mlp import GaussianMLPPolicy
-    from zone.ppo import PPOLearner
+    from zone.nets.mlp import GaussianMLPPolicy
+    from zone.learners.ppo import PPOLearner
 
     goals = config.goals
     world = goal_world(config, goals.horizon)
@@ -142,15 +143,16 @@ def domain_world(config: TrainConfig):
 
 
 def build_domain_curriculum(config: TrainConfig):
-    """PAIRED (or GRAD-only) with SAC students on a goal domain (``zone.domain_curriculum``), or
-    Goal GAN with a SAC student (``zone.domain_goalgan``)."""
-    from zone.domain_curriculum import DomainCurriculum, DomainLoopSettings
+    """PAIRED (or GRAD-only) with SAC students on a goal domain
+    (``zone.curricula.off_policy_goals``), or Goal GAN with a SAC student
+    (``zone.curricula.goal_rounds``)."""
+    from zone.curricula.off_policy_goals import DomainCurriculum, DomainLoopSettings
     from zone.learners.sac import SAC
 
     world = domain_world(config)
     sac = SAC(world.observation_space.shape[0], world.action_space.shape[0], config.sac)
     if config.algo == "goalgan":
-        from zone.domain_goalgan import DomainGANLoopSettings, DomainGoalGAN
+        from zone.curricula.goal_rounds import DomainGANLoopSettings, DomainGoalGAN
         domains = config.domains
         settings = DomainGANLoopSettings(
             evaluations=domains.gan_evaluations, retrain_every=domains.gan_retrain_every,

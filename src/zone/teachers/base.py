@@ -9,7 +9,7 @@ A teacher is an object with three pure functions over its own state pytree:
   replay teacher: each level's score, ``zone.scores``). With GRAD the curriculum combines it
   with the per-task gradient norms.
 - ``update(key, state, proposal, scores) -> (state, metrics)``: ``scores`` is a
-  ``zone.curriculum.TaskScores``: the students' per-task results, regret, value scores, and
+  ``zone.curricula.on_policy.TaskScores``: the students' per-task results, regret, value scores, and
   with ZONE the gradient norms and accept mask; ``scores.teacher_reward`` is what the teacher
   is paid and ``scores.teacher_indices`` (``teacher_mask``) the tasks it learns from. metrics
   is a dict of scalars.
@@ -22,8 +22,8 @@ Two optional pieces serve the replay teachers (``zone.teachers.plr``, ``accel``,
   between updates every that many, where ``evaluate(key, levels, num_steps, batch_size) ->
   TaskScores`` has the protagonist play candidate levels (SFL's learnability sampling).
 
-The curriculum loop (``zone.curriculum``) calls nothing else, so a new teacher plugs in without
-touching it.
+The curriculum loop (``zone.curricula.on_policy``) calls nothing else, so a new teacher plugs
+in without touching it.
 """
 
 from __future__ import annotations

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from zone.mlp import GLOROT_UNIFORM
+from zone.nets.mlp import GLOROT_UNIFORM
 from zone.teachers.goalgan import (Discriminator, Generator, lsgan_discriminator_loss,
                                    lsgan_generator_loss)
 

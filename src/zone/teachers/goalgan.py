@@ -35,10 +35,10 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
-from zone.mlp import MLP
+from zone.nets.mlp import MLP
 from zone.teachers.goal_buffer import GoalBuffer, buffer_add, buffer_init, buffer_sample
 
-# The networks are ``zone.mlp.MLP``s, whose defaults are the reference's: tf.layers.dense with
+# The networks are ``zone.nets.mlp.MLP``s, whose defaults are the reference's: tf.layers.dense with
 # its xavier_initializer() (Glorot-uniform kernels, uniform=True over fan_avg) and zero biases.
 
 # The label bounds: the point maze's label_states_from_paths defaults (min_reward 0, max_reward
@@ -390,7 +390,7 @@ def labelled_share(labels: jax.Array, valid: jax.Array) -> jax.Array:
     return _safe_mean((labels & valid).sum(), valid.sum())
 
 
-# The teacher interface (``zone.teachers.base``), for ``zone.goal_curriculum``.
+# The teacher interface (``zone.teachers.base``), for ``zone.curricula.goal_lists``.
 
 @struct.dataclass
 class GoalProposal:

@@ -16,10 +16,11 @@ import jax.numpy as jnp
 from flax import struct
 from flax.training.train_state import TrainState
 
-from zone import ppo, rollout, zpd
+from zone import zpd
+from zone.learners import ppo, rollout
 from zone.envs.base import add_batch_axes
 from zone.envs.maze.editor import Editor, to_level
-from zone.nets import TeacherNetConfig, make_teacher_net
+from zone.nets.maze import TeacherNetConfig, make_teacher_net
 
 
 @dataclass(frozen=True)

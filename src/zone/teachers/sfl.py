@@ -95,7 +95,7 @@ class SFLTeacher:
 
     def refresh(self, key: jax.Array, state: SFLState, evaluate):
         """Scores ``candidates`` random levels by the protagonist's play and keeps the best
-        ``buffer_size`` (``zone.curriculum.Curriculum.refresh`` supplies ``evaluate``)."""
+        ``buffer_size`` (``zone.curricula.on_policy.Curriculum.refresh`` supplies ``evaluate``)."""
         config = self.config
         levels_key, play_key = jax.random.split(key)
         candidates = self.random_levels(levels_key, config.candidates)

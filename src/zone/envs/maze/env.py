@@ -26,7 +26,7 @@ from flax import struct
 from zone.envs.base import Box, Discrete
 from zone.envs.maze.level import Level
 from zone.envs.maze.rules import (DIR_TO_VEC, EMPTY, GOAL, GOAL_REWARD_DECAY, NUM_ACTIONS,
-                                  NUM_DIRECTIONS, NUM_OBJECT_IDS, OBJECT_COLOUR, WALL, Actions)
+                                  NUM_DIRECTIONS, OBJECT_COLOUR, WALL, Actions)
 from zone.envs.maze.solver import level_metrics
 
 

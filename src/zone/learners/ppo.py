@@ -1,5 +1,5 @@
-"""PPO with GAE, shared by every student and teacher, for any policy ``zone.rollout`` can run
-(recurrent or feedforward, categorical or Gaussian).
+"""PPO with GAE, shared by every student and teacher, for any policy ``zone.learners.rollout``
+can run (recurrent or feedforward, categorical or Gaussian).
 
 Defaults are PAIRED's (ucl-dark/paired): Adam 1e-4 (eps 1e-5), 5 epochs, 1 minibatch, clip 0.2
 with value clipping, value coefficient 0.5, global gradient norm clipped at 0.5, gamma 0.995,
@@ -37,7 +37,7 @@ import optax
 from flax import struct
 from flax.training.train_state import TrainState
 
-from zone.rollout import RolloutEnd, Trajectory
+from zone.learners.rollout import RolloutEnd, Trajectory
 
 # ucl-dark/paired normalises advantages by (A - mean) / (std + 1e-5), with PyTorch's unbiased std.
 ADVANTAGE_EPS = 1e-5

@@ -7,8 +7,8 @@ One update is one of the reference's outer iterations:
        each episode on the next goal of the list (``zone.envs.task_list``), and one learner step
     -> label the goals -> train the teacher on the labels
 
-It differs from the maze's ``zone.curriculum`` where Goal GAN differs from PAIRED: a proposal
-feeds several learner steps, each episode takes the next goal of the list instead of each
+It differs from the maze's loop (``zone.curricula.on_policy``) where Goal GAN differs from
+PAIRED: a proposal feeds several learner steps, each episode takes the next goal of the list instead of each
 environment replaying its own task, and the teacher learns from labels, not a reward (so GRAD
 does not apply). REJECT and the difficulty criterion are the same small functions
 (``zone.zpd.refill_indices``, Goal GAN's own label rule).
@@ -47,8 +47,9 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from zone import rollout, tree, zpd
-from zone.curriculum import nan_like, run_updates
+from zone import tree, zpd
+from zone.learners import rollout
+from zone.curricula.on_policy import nan_like, run_updates
 from zone.envs.base import add_batch_axes
 from zone.envs.task_list import TaskList
 from zone.evaluate import goal_success_rates
@@ -285,5 +286,5 @@ class GoalCurriculum:
         return reached.reshape(-1, reached.shape[-1])[:count]
 
     def run(self, state: GoalCurriculumState, num_updates: int):
-        """``num_updates`` updates in one program (``zone.curriculum.run_updates``)."""
+        """``num_updates`` updates in one program (``zone.curricula.on_policy.run_updates``)."""
         return run_updates(self.update, state, num_updates)

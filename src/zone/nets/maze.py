@@ -20,7 +20,7 @@ PyTorch's default for a linear layer (weights and biases uniform in +-1/sqrt(fan
 
 The networks run over whole sequences ``(T, B, ...)``: everything but the LSTM's recurrence
 (the convolution, the LSTM's input projection, the heads) is one batched product over all
-``T * B`` steps, and only ``h @ W_hh`` stays sequential (``zone.lstm``). A rollout calls them
+``T * B`` steps, and only ``h @ W_hh`` stays sequential (``zone.nets.lstm``). A rollout calls them
 with ``T = 1``; the PPO update replays the whole rollout in one call. For the teacher this
 matters most: its input projection (21,692 x 1,024) is nearly all of its 22M weights.
 """
@@ -38,7 +38,7 @@ import numpy as np
 
 from zone.envs.maze.editor import EditorObservation
 from zone.envs.maze.env import NUM_ACTIONS, NUM_DIRECTIONS, Observation
-from zone.lstm import LSTMCarry, lstm_recurrence
+from zone.nets.lstm import LSTMCarry, lstm_recurrence
 
 # ucl-dark/paired (and jaxued) divide MiniGrid's integer encoding by 10 before the networks.
 OBSERVATION_SCALE = 10.0

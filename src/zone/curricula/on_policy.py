@@ -39,7 +39,8 @@ import optax
 from flax import struct
 from flax.training.train_state import TrainState
 
-from zone import ppo, rollout, tree, zpd
+from zone import tree, zpd
+from zone.learners import ppo, rollout
 from zone import scores as scores_lib
 from zone.envs.base import World, add_batch_axes
 from zone.teachers.base import Teacher
@@ -156,7 +157,7 @@ class Curriculum:
             observation and task metrics, never its type).
         teacher: proposes levels (``zone.teachers.base.Teacher``).
         net: the student network, a flax module with ``initial_carry(batch)`` whose call is a
-            policy as ``zone.rollout`` runs it (the antagonist has the same one).
+            policy as ``zone.learners.rollout`` runs it (the antagonist has the same one).
         ppo_config: the students' PPO settings (``num_steps`` per rollout).
         num_levels: K, the tasks per update (one parallel environment each).
         antagonist: train an antagonist beside the protagonist (PAIRED) and score regret.
