@@ -52,9 +52,8 @@ TIMING_FIELDS = ("sps", "time")
 
 def build_curriculum(config: TrainConfig):
     """The curriculum a config describes: its world, teacher, students and ZONE techniques
-    (``zone.curricula.on_policy.Curriculum`` on the maze, ``zone.curricula.goal_lists.
-    GoalCurriculum`` on a goal world, the ``off_policy_goals`` or ``goal_rounds`` loop on a goal
-    domain)."""
+    (of ``zone.curricula``: ``on_policy.Curriculum`` on the maze, ``goal_lists.GoalCurriculum``
+    on a goal world, the ``off_policy_goals`` or ``goal_rounds`` loop on a goal domain)."""
     if config.is_goal_world:
         return build_goal_curriculum(config)
     if config.is_domain_world:
