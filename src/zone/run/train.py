@@ -234,6 +234,7 @@ class _SeedRun:
                                          upgrade=config_lib.with_defaults) if resume else None)
         if loaded is not None:
             state, update = loaded
+            (run_dir / "images").mkdir(exist_ok=True)   # a folder copied without its pictures
             self.log.truncate_after(update)
             self.goals.truncate_after(update)
             config_lib.save(self.config, run_dir / CONFIG_NAME)
