@@ -50,6 +50,48 @@ class RejectConfig:
     filter_teacher: bool = True
 
 
+# The REJECT settings that act in each kind of loop (``zone.curricula``); the others are refused
+# when set (``inactive_settings``), so that a flag acts or says it cannot. The maze's loop
+# evaluates its criterion whether REJECT is on or not (its rejection rate is logged for every
+# variant); the goal loops read their success band only with REJECT on. Goal GAN's band is
+# exclusive (rllab's rule, 0.1 < s < 0.9); the maze's inclusive.
+ACTING_SETTINGS = {
+    "on_policy": ("criterion", "success_min", "success_max", "return_min", "return_max",
+                  "train_when_all_rejected", "filter_antagonist", "filter_teacher"),
+    "goal_lists": ("success_min", "success_max", "train_when_all_rejected"),
+    "goal_rounds": ("success_min", "success_max", "train_when_all_rejected"),
+    # PAIRED on the goal domains: REJECT keeps a goal by positive regret of --domains.difficulty.
+    "off_policy_goals": ("train_when_all_rejected", "filter_teacher"),
+}
+# What a loop's criterion is, where --reject.criterion cannot choose it.
+FIXED_CRITERION = {"goal_lists": "success", "goal_rounds": "success",
+                   "off_policy_goals": "regret of --domains.difficulty"}
+
+
+def inactive_settings(reject: RejectConfig, loop: str, reject_on: bool) -> list[str]:
+    """The REJECT settings changed from their defaults that would not act in a run of ``loop``
+    (a ``zone.curricula`` module's name) with REJECT on or off, each with why, in one line."""
+    default = RejectConfig()
+    acting = ACTING_SETTINGS[loop] if reject_on or loop == "on_policy" else ()
+    out = []
+    for name in RejectConfig.__dataclass_fields__:
+        value = getattr(reject, name)
+        if value == getattr(default, name) or name in acting:
+            continue
+        if name == "criterion" and value == FIXED_CRITERION.get(loop):
+            continue
+        flag = f"--reject.{name.replace('_', '-')}"
+        if not reject_on and name in ACTING_SETTINGS[loop]:
+            out.append(f"{flag} acts only with REJECT on (--zone reject)")
+        elif name == "criterion":
+            out.append(f"{flag} {value} does not apply here: the criterion is "
+                       f"{FIXED_CRITERION[loop]}")
+        else:
+            out.append(f"{flag} does not act in this loop ({loop}); its REJECT settings are "
+                       f"{', '.join('--reject.' + n.replace('_', '-') for n in ACTING_SETTINGS[loop])}")
+    return out
+
+
 def positive_regret(regret: jax.Array) -> jax.Array:
     """PAIRED's criterion: the task is in the zone when the protagonist does worse than the
     antagonist (regret > 0). (K,) -> (K,) bool."""

@@ -68,6 +68,7 @@ class GoalLoopSettings:
     only_feasible: play only goals in the world's free space (``only_feasible``).
     pretrain_states, on_policy_states: states of the student's episodes on uniform goals in the
         box for the GAN's pretraining and, each update, for the buffer (0: none).
+    success_band: REJECT's zone, low < success rate < high (``--reject.success-min/max``).
     """
 
     student_iterations: int = 5
@@ -79,6 +80,7 @@ class GoalLoopSettings:
     only_feasible: bool = True
     pretrain_states: int = 10_000
     on_policy_states: int = 10_000
+    success_band: tuple[float, float] = (goalgan.RATES_LOW, goalgan.RATES_HIGH)
 
 
 @struct.dataclass
@@ -180,7 +182,7 @@ class GoalCurriculum:
         trained = jnp.ones((), jnp.bool_)
         if s.reject:
             rates = self.success_rates(score_key, params, goals, s.score_episodes)
-            accept, _ = goalgan.labels_from_rates(rates, valid=usable)
+            accept, _ = goalgan.labels_from_rates(rates, *s.success_band, valid=usable)
             list_index = zpd.refill_indices(reject_key, accept)
             list_usable = jnp.where(accept.any(), usable[list_index], usable)
             trained = accept.any() | s.train_when_all_rejected

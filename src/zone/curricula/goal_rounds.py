@@ -52,13 +52,15 @@ class DomainGANLoopSettings:
     """evaluations: episodes per evaluation round (the paper's 3; the reference's default 1).
     retrain_every: rounds between training rounds. pretrain_states: the first policy's states
     the GAN is pretrained on. reject: REJECT. train_when_all_rejected: with none in the zone,
-    train on the whole list."""
+    train on the whole list. success_band: REJECT's zone, low < mean success < high
+    (``--reject.success-min/max``; the GAN's own labels keep its 0.1 and 0.9)."""
 
     evaluations: int = 3
     retrain_every: int = 500
     pretrain_states: int = 100_000
     reject: bool = False
     train_when_all_rejected: bool = False
+    success_band: tuple[float, float] = (RATES_LOW, RATES_HIGH)
 
 
 @struct.dataclass
@@ -181,7 +183,8 @@ class DomainGoalGAN:
         metrics = self._metrics(state, {"student/solve_rate": rate,
                                         "student/return": returns.mean(),
                                         "student/episode_length": lengths.mean()})
-        in_zone = (rate > RATES_LOW) & (rate < RATES_HIGH)
+        low, high = self.settings.success_band
+        in_zone = (rate > low) & (rate < high)
         return state, metrics, self._snapshot(goal, in_zone, rate)
 
     def _training_round(self, state: DomainGoalGANState):
@@ -197,10 +200,11 @@ class DomainGoalGAN:
         metrics = {}
         if s.reject:
             judged = labelled.any()
-            refill = zpd.refill_indices(reject_key, labels)
-            indices = jnp.where(judged & labels.any(), jnp.where(state.playable, refill, indices),
+            accept, _ = labels_from_rates(rates, *s.success_band, valid=labelled)
+            refill = zpd.refill_indices(reject_key, accept)
+            indices = jnp.where(judged & accept.any(), jnp.where(state.playable, refill, indices),
                                 indices)
-            trains = ~judged | labels.any() | s.train_when_all_rejected
+            trains = ~judged | accept.any() | s.train_when_all_rejected
             active = state.playable & trains
             metrics["zone/student_trained"] = trains.astype(jnp.float32)
 
@@ -240,9 +244,10 @@ class DomainGoalGAN:
         teacher = keep(proposed, state.teacher)
         goals = jnp.where(first, state.goals, goals)
         playable = jnp.where(first, state.playable, first_copies(goals, valid))
+        in_zone = accept if s.reject else labels   # REJECT's band, or the labels' own
         metrics["zone/rejection_rate"] = jnp.where(
             first | ~labelled.any(), jnp.nan,
-            1.0 - (labels & labelled).sum() / jnp.maximum(labelled.sum(), 1))
+            1.0 - (in_zone & labelled).sum() / jnp.maximum(labelled.sum(), 1))
         metrics.update({f"teacher/gan_{name}": jnp.where(first, jnp.nan, v)
                         for name, v in gan_metrics.items()})
         zeros = jnp.zeros(self.num_goals)

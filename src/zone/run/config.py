@@ -20,10 +20,10 @@ import tyro
 
 from zone.envs.domains import worlds as domain_worlds
 from zone.envs.goals import worlds as goal_worlds
+from zone.learners.ppo import PPOConfig
 from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
 from zone.nets.maze import StudentConfig
-from zone.learners.ppo import PPOConfig
 from zone.run import validate
 from zone.teachers.domain_gan import DomainGANConfig
 from zone.teachers.dr import DRConfig
@@ -33,6 +33,7 @@ from zone.teachers.paired import PAIREDConfig
 from zone.teachers.plr import PLRConfig
 from zone.teachers.sfl import SFLConfig
 from zone.teachers.registry import ALGOS, entry as teacher_entry
+from zone import zpd
 from zone.zpd import RejectConfig
 
 # The held-out mazes the PAIRED papers report (dcd's results files), plus FourRooms.
@@ -226,6 +227,9 @@ class TrainConfig:
             raise ValueError(f"--zone {self.zone} does not apply to --algo {self.algo} "
                              f"({teacher_entry(self.algo).why_not}); "
                              f"choose one of {', '.join(allowed)}")
+        inactive = zpd.inactive_settings(self.reject, self.loop, self.uses_reject)
+        if inactive:
+            raise ValueError(inactive[0])
         if self.reject.criterion == "regret" and not self.has_antagonist:
             raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
         if self.grad.signal == "update" and (self.algo not in ("paired", "grad-only")
@@ -236,6 +240,15 @@ class TrainConfig:
             raise ValueError("--zone reject scores each level by the episodes played on it, but with "
                              "--dr.new-level-per-episode every episode is on a new level; add "
                              "--dr.no-new-level-per-episode (dcd's DR: one level per rollout)")
+
+    @property
+    def loop(self) -> str:
+        """The kind of loop that trains this run: a ``zone.curricula`` module's name."""
+        if self.is_goal_world:
+            return "goal_lists"
+        if self.is_domain_world:
+            return "goal_rounds" if self.algo == "goalgan" else "off_policy_goals"
+        return "on_policy"
 
     @property
     def has_antagonist(self) -> bool:

@@ -129,7 +129,8 @@ def build_goal_curriculum(config: TrainConfig):
         score_episodes=goals.score_episodes,
         train_when_all_rejected=config.reject.train_when_all_rejected,
         only_feasible=goals.only_feasible, pretrain_states=goals.pretrain_states,
-        on_policy_states=goals.on_policy_states)
+        on_policy_states=goals.on_policy_states,
+        success_band=(config.reject.success_min, config.reject.success_max))
     num_envs = max(1, goals.batch_steps // world.max_steps)
     return GoalCurriculum(world, teacher_entry(config.algo).build(config), net, learner,
                           num_envs, settings)
@@ -156,7 +157,8 @@ def build_domain_curriculum(config: TrainConfig):
         settings = DomainGANLoopSettings(
             evaluations=domains.gan_evaluations, retrain_every=domains.gan_retrain_every,
             pretrain_states=domains.gan_pretrain_states, reject=config.uses_reject,
-            train_when_all_rejected=config.reject.train_when_all_rejected)
+            train_when_all_rejected=config.reject.train_when_all_rejected,
+            success_band=(config.reject.success_min, config.reject.success_max))
         return DomainGoalGAN(world, teacher_entry(config.algo).build(config), sac, settings)
     teacher_info = teacher_entry(config.algo)
     grad_mode = None
