@@ -15,7 +15,8 @@ For each loop (PAIRED+REJECT+GRAD on the maze; Goal GAN on the point U-maze), at
    start-up, before the first checkpoint, inside a checkpoint's write or an evaluation.
    A full disk is a file filling the filesystem: the run must stop with exit status 2 and one
    line naming a path in its folder and ENOSPC (beside, at most, the warning that it took over
-   a killed run's lock); the file is then removed. After each fault the
+   a killed run's lock), or, where the disk filled after the run's last write, end as usual;
+   the file is then removed. After each fault the
    checkpoints left behind must load (``zone.run.files.read_checkpoint_header``), and the run is
    restarted with the same command plus ``--resume``. A fault that comes after the run ended is
    not counted: that run's metrics must equal the reference's, and the run starts over in a
@@ -121,8 +122,10 @@ class Filesystem:
             subprocess.run(["umount", "-l", str(self.path)], capture_output=True)
 
 
-def one_fault(kind: str, args: list[str], run_dir: Path, fs: Filesystem, at: float) -> dict:
-    """Starts the run, brings ``kind`` at ``at`` seconds, and returns what happened."""
+def one_fault(kind: str, args: list[str], run_dir: Path, fs: Filesystem, at: float,
+              updates: int) -> dict:
+    """Starts the run (``updates`` long), brings ``kind`` at ``at`` seconds, and returns what
+    happened."""
     proc = train(args)
     started = time.perf_counter()
     while proc.poll() is None and time.perf_counter() - started < at:
@@ -153,8 +156,10 @@ def one_fault(kind: str, args: list[str], run_dir: Path, fs: Filesystem, at: flo
         # met only at its next write; either way the run must stop in one line naming its file.
         # (A restart after a SIGKILL may warn first that it takes over the dead run's lock.)
         errors = [line for line in lines if not line.startswith("zone: warning:")]
-        record["ok"] = (proc.returncode == 2 and len(errors) == 1 and "ENOSPC" in errors[0]
-                        and str(run_dir) in errors[0])
+        # A disk that fills after the run's last write (its final checkpoint) stops nothing.
+        finished = proc.returncode == 0 and not errors and record["rows"] == updates
+        record["ok"] = finished or (proc.returncode == 2 and len(errors) == 1
+                                    and "ENOSPC" in errors[0] and str(run_dir) in errors[0])
     elif kind == "SIGTERM":
         record["ok"] = proc.returncode in (128 + signal.SIGTERM, -signal.SIGTERM, 0)
     else:
@@ -196,7 +201,8 @@ def soak_loop(name: str, faults: int, rng: random.Random, root: Path) -> dict:
             # Uniform over what is left of the run: its start-up, then its remaining updates.
             left = 1 - len(rows(run_dir)) / len(reference) if run_dir.exists() else 1
             at = rng.uniform(0, startup + (duration - startup) * left)
-            record = one_fault(kind, args if not records else args + ["--resume"], run_dir, fs, at)
+            record = one_fault(kind, args if not records else args + ["--resume"], run_dir, fs, at,
+                               len(reference))
             records.append(record)
             landed += record["landed"]
             print(f"  {kind:9s} at {at:6.1f} s: status {record['status']}, "
