@@ -9,12 +9,16 @@ Each test file's compiled programs are let go when the file ends. A loaded progr
 ("Unable to allocate section memory", an abort or a segmentation fault)."""
 
 import gc
+import os
 
 import jax
 import pytest
 
 from zone import enable_compilation_cache
 
+# The tests' own `zone` processes (a run killed and resumed, the command line's checks) cache
+# every program too: their tiny runs are hundreds of small programs each.
+os.environ.setdefault("ZONE_JAX_CACHE_MIN_SECONDS", "0")
 enable_compilation_cache()
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
