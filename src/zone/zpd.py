@@ -11,7 +11,7 @@ teacher's level score, combines it with its original one.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Literal
 
 import jax
@@ -74,7 +74,7 @@ def inactive_settings(reject: RejectConfig, loop: str, reject_on: bool) -> list[
     default = RejectConfig()
     acting = ACTING_SETTINGS[loop] if reject_on or loop == "on_policy" else ()
     out = []
-    for name in RejectConfig.__dataclass_fields__:
+    for name in (f.name for f in fields(RejectConfig)):
         value = getattr(reject, name)
         if value == getattr(default, name) or name in acting:
             continue
@@ -87,8 +87,10 @@ def inactive_settings(reject: RejectConfig, loop: str, reject_on: bool) -> list[
             out.append(f"{flag} {value} does not apply here: the criterion is "
                        f"{FIXED_CRITERION[loop]}")
         else:
+            acting_flags = ", ".join(f"--reject.{n.replace('_', '-')}"
+                                     for n in ACTING_SETTINGS[loop])
             out.append(f"{flag} does not act in this loop ({loop}); its REJECT settings are "
-                       f"{', '.join('--reject.' + n.replace('_', '-') for n in ACTING_SETTINGS[loop])}")
+                       f"{acting_flags}")
     return out
 
 

@@ -8,9 +8,9 @@ One update is one of the reference's outer iterations:
     -> label the goals -> train the teacher on the labels
 
 It differs from the maze's loop (``zone.curricula.on_policy``) where Goal GAN differs from
-PAIRED: a proposal feeds several learner steps, each episode takes the next goal of the list instead of each
-environment replaying its own task, and the teacher learns from labels, not a reward (so GRAD
-does not apply). REJECT and the difficulty criterion are the same small functions
+PAIRED: a proposal feeds several learner steps, each episode takes the next goal of the list
+instead of each environment replaying its own task, and the teacher learns from labels, not a
+reward (so GRAD does not apply). REJECT and the difficulty criterion are the same small functions
 (``zone.zpd.refill_indices``, Goal GAN's own label rule).
 
 Which rollouts decide what:

@@ -5,9 +5,10 @@ is one of the reference's rounds, of two kinds:
 - a **training round** every ``retrain_every`` rounds (the first included): the student plays one
   training episode on every goal of the current list, one after the other, learning as it goes
   (``zone.curricula.off_policy_goals.play``: an update before each step past the seed
-  steps); then, from the second on, the goals evaluated since the last one are labelled (1 where their mean success
-  lies strictly inside (0.1, 0.9)), the GAN is trained on them, and a new list is proposed
-  (``zone.teachers.domain_gan``: 200 generated goals and 100 of the last 500 proposed);
+  steps); then, from the second on, the goals evaluated since the last one are labelled (1
+  where their mean success lies strictly inside (0.1, 0.9)), the GAN is trained on them, and
+  a new list is proposed (``zone.teachers.domain_gan``: 200 generated goals and 100 of the
+  last 500 proposed);
 - an **evaluation round** otherwise: the list's goal number ``round % list length`` is played
   ``evaluations`` times (3, the paper's) with the student's sampled actions and no learning, and
   the mean success is recorded for its label.

@@ -54,9 +54,9 @@ def build_curriculum(config: TrainConfig):
     """The curriculum a config describes: its world, teacher, students and ZONE techniques
     (of ``zone.curricula``: ``on_policy.Curriculum`` on the maze, ``goal_lists.GoalCurriculum``
     on a goal world, the ``off_policy_goals`` or ``goal_rounds`` loop on a goal domain)."""
-    if config.is_goal_world:
+    if config.loop == "goal_lists":
         return build_goal_curriculum(config)
-    if config.is_domain_world:
+    if config.loop in ("off_policy_goals", "goal_rounds"):
         return build_domain_curriculum(config)
     maze = config.maze
     env = Maze(max_steps=maze.max_steps, view_size=maze.view_size)
@@ -151,7 +151,7 @@ def build_domain_curriculum(config: TrainConfig):
 
     world = domain_world(config)
     sac = SAC(world.observation_space.shape[0], world.action_space.shape[0], config.sac)
-    if config.algo == "goalgan":
+    if config.loop == "goal_rounds":
         from zone.curricula.goal_rounds import DomainGANLoopSettings, DomainGoalGAN
         domains = config.domains
         settings = DomainGANLoopSettings(

@@ -9,10 +9,10 @@ A teacher is an object with three pure functions over its own state pytree:
   replay teacher: each level's score, ``zone.scores``). With GRAD the curriculum combines it
   with the per-task gradient norms.
 - ``update(key, state, proposal, scores) -> (state, metrics)``: ``scores`` is a
-  ``zone.curricula.on_policy.TaskScores``: the students' per-task results, regret, value scores, and
-  with ZONE the gradient norms and accept mask; ``scores.teacher_reward`` is what the teacher
-  is paid and ``scores.teacher_indices`` (``teacher_mask``) the tasks it learns from. metrics
-  is a dict of scalars.
+  ``zone.curricula.on_policy.TaskScores``: the students' per-task results, regret, value
+  scores, and with ZONE the gradient norms and accept mask; ``scores.teacher_reward`` is what
+  the teacher is paid and ``scores.teacher_indices`` (``teacher_mask``) the tasks it learns
+  from. metrics is a dict of scalars.
 
 Two optional pieces serve the replay teachers (``zone.teachers.plr``, ``accel``, ``sfl``):
 
