@@ -24,7 +24,8 @@ from zone.bench import machine
 from zone.evaluate import domain_evaluation
 from zone.run.config import preset, replace_nested
 from zone.run.files import MetricsLog
-from zone.run.train import Trainer, domain_world
+from zone.run.factory import domain_world
+from zone.run.train import Trainer
 
 RANDOM_EPISODES = 100
 

@@ -68,7 +68,7 @@ def test_every_unit_has_a_layer():
 def test_the_graph_is_read():
     # Known edges, so that the checks below cannot pass on an empty graph.
     edges = graph()
-    assert "zone.curricula.on_policy" in edges["zone.run.train"]
+    assert "zone.curricula.on_policy" in edges["zone.run.factory"]
     assert "zone.report.runs" in edges["zone.report.build"]
 
 

@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.curricula.off_policy_goals import (ANTAGONIST, PROTAGONIST, DomainCurriculum,
-                                    DomainLoopSettings, Episodes, play)
+from zone.curricula.off_policy_goals import (ANTAGONIST, PROTAGONIST, OffPolicyGoalCurriculum,
+                                             OffPolicyGoalSettings, Episodes, play)
 from zone.envs.domains.point_mass import PointMassDomain
 from zone.learners import replay
 from zone.learners.sac import SAC, SACConfig
@@ -21,6 +21,9 @@ from zone.run.config import preset, replace_nested
 from zone.run.files import CHECKPOINT_NAME, MetricsLog
 from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum, updates_for
 from zone.teachers.goal_sac import GoalTeacher, GoalTeacherConfig
+from zone.zpd import ZoneSettings, positive_regret
+
+ZONE_FIELDS = [f.name for f in dataclasses.fields(ZoneSettings)]
 
 HORIZON, GOALS = 12, 3
 TINY_SAC = SACConfig(hidden=(16, 16), batch_size=8, replay_capacity=500, num_seed_steps=10)
@@ -35,19 +38,21 @@ def jitted(cur, name: str):
 
 
 
-def curriculum(**settings) -> DomainCurriculum:
+def curriculum(**settings) -> OffPolicyGoalCurriculum:
     return _curriculum(tuple(sorted(settings.items())))
 
 
 @functools.lru_cache(maxsize=None)
-def _curriculum(settings: tuple) -> DomainCurriculum:
+def _curriculum(settings: tuple) -> OffPolicyGoalCurriculum:
     """Built once per settings, so that the tests share its compiled functions."""
     settings = dict(settings)
+    zone = {k: settings.pop(k) for k in ZONE_FIELDS if k in settings}
     world = PointMassDomain(horizon=HORIZON)
     teacher = GoalTeacher(TINY_TEACHER, 4, world.goal_low, world.goal_high)
     sac = SAC(6, 2, TINY_SAC)
-    return DomainCurriculum(world, teacher, sac,
-                            DomainLoopSettings(num_goals=GOALS, **settings))
+    return OffPolicyGoalCurriculum(world, teacher, sac,
+                                   OffPolicyGoalSettings(num_goals=GOALS, **settings),
+                                   ZoneSettings(criterion=positive_regret, **zone))
 
 
 def rounds(cur, n, seed=0):
@@ -121,8 +126,8 @@ def held_episodes(lengths):
 def test_reject_writes_only_the_kept_episodes_upsampled(accept, expect):
     cur = curriculum(reject=True)
     lengths = [5, 7, 4]
-    buffer, kept = cur._write_kept(jax.random.PRNGKey(0), replay.init(100, 6, 2),
-                                   held_episodes(lengths), jnp.asarray(accept))
+    buffer, kept = cur._write_kept(cur.zone.keep(jax.random.PRNGKey(0), jnp.asarray(accept)),
+                                   replay.init(100, 6, 2), held_episodes(lengths))
     episode = np.asarray(buffer.reward[:int(buffer.size)]).astype(int) // 100
     written = {int(k): int(np.sum(episode == k)) // lengths[k] for k in np.unique(episode)}
     assert written == expect
@@ -132,8 +137,8 @@ def test_reject_writes_only_the_kept_episodes_upsampled(accept, expect):
 
 def test_with_nothing_kept_train_when_all_rejected_writes_the_round():
     cur = curriculum(reject=True, train_when_all_rejected=True)
-    buffer, _ = cur._write_kept(jax.random.PRNGKey(0), replay.init(100, 6, 2),
-                                held_episodes([5, 7, 4]), jnp.zeros(3, bool))
+    buffer, _ = cur._write_kept(cur.zone.keep(jax.random.PRNGKey(0), jnp.zeros(3, bool)),
+                                replay.init(100, 6, 2), held_episodes([5, 7, 4]))
     assert int(buffer.size) == 16
 
 
@@ -162,14 +167,15 @@ def test_the_return_difficulty_compares_discounted_returns():
     episodes = held_episodes([3, 3])
     better = dataclasses.replace(episodes, discounted=jnp.asarray([-1.0, -5.0]),
                                  success=jnp.asarray([True, False]))
-    assert DomainCurriculum._measure(better, "return").tolist() == [-1.0, -5.0]
-    assert DomainCurriculum._measure(better, "success").tolist() == [1.0, 0.0]
+    assert OffPolicyGoalCurriculum._measure(better, "return").tolist() == [-1.0, -5.0]
+    assert OffPolicyGoalCurriculum._measure(better, "success").tolist() == [1.0, 0.0]
 
 
 @pytest.mark.parametrize("mode", ["multiply", "grad_only"])
 def test_grad_pays_the_teacher_regret_times_the_gradient_norm(mode):
-    cur = DomainCurriculum(*[getattr(curriculum(), n) for n in ("env", "teacher", "sac")],
-                           DomainLoopSettings(num_goals=1, grad_mode=mode))
+    cur = OffPolicyGoalCurriculum(*[getattr(curriculum(), n) for n in ("env", "teacher", "sac")],
+                                  OffPolicyGoalSettings(num_goals=1),
+                                  ZoneSettings(criterion=positive_regret, grad_mode=mode))
     _, out = rounds(cur, 2)
     for metrics, _ in out:
         expected = (metrics["teacher/regret"] * metrics["zone/grad_norm"] if mode == "multiply"
@@ -263,7 +269,7 @@ def test_grad_multiplies_on_the_dense_domains_and_adds_on_the_maze(name):
     # The paper's Section 4: with dense rewards the teacher is paid regret x gradient norm.
     for world in ("point-mass", "walker", "reach", "toss"):
         config = replace_nested(preset(name, "paired", world), {"zone": "grad"})
-        assert build_curriculum(config).settings.grad_mode == "multiply"
+        assert build_curriculum(config).zone.grad_mode == "multiply"
     assert preset(name, "paired").grad.mode == "add"
 
 

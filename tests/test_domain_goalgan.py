@@ -10,13 +10,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.curricula.goal_rounds import DomainGANLoopSettings, DomainGoalGAN, first_copies
+from zone.curricula.goal_rounds import GoalRoundCurriculum, GoalRoundSettings, first_copies
 from zone.envs.domains.point_mass import PointMassDomain
 from zone.learners.sac import SAC, SACConfig
 from zone.run.config import preset, replace_nested
 from zone.run.files import MetricsLog
 from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum
 from zone.teachers.domain_gan import DomainGAN, DomainGANConfig
+from zone.zpd import ZoneSettings, strictly_inside
 
 LOW, HIGH = (-1.0, 0.5), (10.0, 1.3)
 SMALL = DomainGANConfig(gan_iterations=30, first_goals=10, new_goals=4, old_goals=3, fifo_size=12)
@@ -84,8 +85,9 @@ def loop(reject=False, evaluations=2, every=4):
     sac = SAC(6, 2, SACConfig(hidden=(16, 16), batch_size=8, replay_capacity=2000,
                               num_seed_steps=5))
     gan = DomainGAN(SMALL, world.goal_low, world.goal_high)
-    return DomainGoalGAN(world, gan, sac, DomainGANLoopSettings(
-        evaluations=evaluations, retrain_every=every, pretrain_states=40, reject=reject))
+    zone = ZoneSettings(criterion=lambda rates: strictly_inside(rates, 0.1, 0.9), reject=reject)
+    return GoalRoundCurriculum(world, gan, sac, GoalRoundSettings(
+        evaluations=evaluations, retrain_every=every, pretrain_states=40), zone)
 
 
 def test_evaluation_rounds_cycle_through_the_list_and_training_rounds_relabel():
@@ -157,7 +159,7 @@ def rows_of(path):
 def test_the_paper_preset_is_the_references_goal_gan():
     config = preset("paper", "goalgan", "toss")
     cur = build_curriculum(config)
-    assert isinstance(cur, DomainGoalGAN)
+    assert isinstance(cur, GoalRoundCurriculum)
     assert (cur.settings.evaluations, cur.settings.retrain_every,
             cur.settings.pretrain_states) == (3, 500, 100_000)
     assert cur.teacher.config == DomainGANConfig()

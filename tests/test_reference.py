@@ -15,9 +15,9 @@ from zone.envs.base import NEW_EPISODE_STREAM, with_new_episodes
 from zone.envs.maze.env import Maze
 from zone.learners.rollout import EpisodeStats, collect_on_tasks, episode_stats
 from zone.run.config import TrainConfig, preset, replace_nested
-from zone.run.train import _criterion, build_curriculum
+from zone.run.train import build_curriculum
 from zone.teachers.dr import DomainRandomisation, DRConfig
-from zone.zpd import RejectConfig
+from zone.zpd import RejectConfig, criterion
 
 # ucl-dark/paired's train_scripts/configs/minigrid/paired.json (the values the paper ran), with
 # the defaults of its arguments.py for every argument that file leaves alone and that acts on
@@ -203,11 +203,12 @@ MEAN_RETURNS = [0.95, 0.5, 0.3, 0.0, 0.04]
 
 def test_success_criterion_rejects_always_solved_levels_and_return_criterion_only_short_ones():
     scores = _scores(SOLVE_RATES, MEAN_RETURNS)
-    success = _criterion("success", RejectConfig())(scores)
-    by_return = _criterion("return", RejectConfig())(scores)
+    success = criterion(RejectConfig(), "on_policy", "success")(scores)
+    by_return = criterion(RejectConfig(), "on_policy", "return")(scores)
     np.testing.assert_array_equal(success, [False, False, True, False, False])
     np.testing.assert_array_equal(by_return, [False, True, True, False, False])
-    narrow = _criterion("success", RejectConfig(success_min=0.6, success_max=1.0))(scores)
+    narrow = criterion(RejectConfig(success_min=0.6, success_max=1.0), "on_policy",
+                       "success")(scores)
     np.testing.assert_array_equal(narrow, [True, True, False, False, False])
 
 

@@ -7,9 +7,9 @@ import itertools
 import pytest
 
 from zone.curricula.on_policy import Curriculum
-from zone.curricula.off_policy_goals import DomainCurriculum
-from zone.curricula.goal_rounds import DomainGoalGAN
-from zone.curricula.goal_lists import GoalCurriculum
+from zone.curricula.off_policy_goals import OffPolicyGoalCurriculum
+from zone.curricula.goal_rounds import GoalRoundCurriculum
+from zone.curricula.goal_lists import GoalListCurriculum
 from zone.report.runs import Group, Run, base_of
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
@@ -34,12 +34,12 @@ def test_every_entry_builds_each_of_its_variants(algo):
             assert curriculum.num_students == (2 if info.antagonist else 1)
             assert curriculum.zone.reject == ("reject" in zone)
         elif world in registry.DOMAINS:
-            expected = DomainCurriculum if info.antagonist else DomainGoalGAN
+            expected = OffPolicyGoalCurriculum if info.antagonist else GoalRoundCurriculum
             assert isinstance(curriculum, expected)
-            assert curriculum.settings.reject == ("reject" in zone)
+            assert curriculum.zone.reject == ("reject" in zone)
         else:
-            assert isinstance(curriculum, GoalCurriculum) and not info.antagonist
-            assert curriculum.settings.reject == ("reject" in zone)
+            assert isinstance(curriculum, GoalListCurriculum) and not info.antagonist
+            assert curriculum.zone.reject == ("reject" in zone)
     # GRAD pays a teacher's reward: only a learning teacher can take it.
     assert info.learns or not any("grad" in z for z in info.zones)
     assert set(info.zones) <= set(registry.ZONES) and "none" in info.zones

@@ -51,7 +51,7 @@ def half_solved(monkeypatch):
     """Every goal's measured success 0.5: the Goal GAN loops' episodes, each goal's half solved."""
     from zone.curricula import goal_lists, goal_rounds
 
-    monkeypatch.setattr(goal_lists.GoalCurriculum, "success_rates",
+    monkeypatch.setattr(goal_lists.GoalListCurriculum, "success_rates",
                         lambda self, key, params, goals, episodes: jnp.full(goals.shape[:1], 0.5))
     played = goal_rounds.run_episodes
 

@@ -26,7 +26,8 @@ from zone.run.config import from_dict
 from zone.run.files import (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, MetricsLog,
                             read_checkpoint_header)
 from zone.run.lock import LOCK_NAME, FolderLock, FolderInUseError, read_holder
-from zone.run.train import NonFiniteError, Trainer, _StopOnSignal
+from zone.run.guards import StopOnSignal
+from zone.run.train import NonFiniteError, Trainer
 
 TINY_UPDATES = 200
 
@@ -291,8 +292,7 @@ def test_sigterm_checkpoints_and_the_printed_command_resumes(reference_run, tmp_
 def test_a_second_signal_stops_at_once():
     program = textwrap.dedent("""
         import os, signal, sys, time
-        from zone.run.train import _StopOnSignal
-        with _StopOnSignal(True) as stop:
+        with StopOnSignal(True) as stop:
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.2)
             print(stop.signal_name, flush=True)
@@ -309,7 +309,7 @@ def test_a_second_signal_stops_at_once():
 
 def test_signal_handlers_are_restored():
     before = signal.getsignal(signal.SIGTERM)
-    with _StopOnSignal(True):
+    with StopOnSignal(True):
         assert signal.getsignal(signal.SIGTERM) != before
     assert signal.getsignal(signal.SIGTERM) == before
 

@@ -43,7 +43,7 @@ from zone.envs.maze.editor import Editor
 from zone.envs.maze.env import NUM_ACTIONS, Maze
 from zone.nets.lstm import LSTMCarry, lstm_recurrence, lstm_recurrence_autodiff
 from zone.run.config import TrainConfig, preset, replace_nested
-from zone.run.train import build_curriculum, updates_for
+from zone.run.loops import build_curriculum, updates_for
 
 # DR as issue 2 timed it: the update alone, without the per-task gradient-norm diagnostics; with
 # the paper preset's new level per episode, and with dcd's one level per rollout.
@@ -210,7 +210,8 @@ def training_rate(config: TrainConfig, updates: int, seeds: int | None = None,
     jax.block_until_ready(metrics)
     seconds = (time.perf_counter() - start) / (chunks * chunk)
     copies = seeds or 1
-    flops = 0.0 if config.is_goal_world else copies * update_flops(config) / 1e9
+    # The FLOPs model is the on-policy loop's (PPO students on the maze).
+    flops = copies * update_flops(config) / 1e9 if config.loop == "on_policy" else 0.0
     return copies * curriculum.steps_per_update / seconds, seconds, flops
 
 

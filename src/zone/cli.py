@@ -221,45 +221,30 @@ def _eval(argv: list[str]) -> int:
 def _evaluate_run(args: Eval) -> int:
     import json
     import jax
-    from zone.evaluate import evaluate, print_eval_table
+    from zone.evaluate import print_eval_table
     from zone.run import config as config_lib
     from zone.run.files import (CONFIG_NAME, CheckpointError, load_latest_checkpoint,
                                 write_atomic)
-    from zone.run.train import build_curriculum
+    from zone.run.loops import kind
 
     config = config_lib.load(args.run_dir / CONFIG_NAME)
-    curriculum = build_curriculum(config)
+    loop_kind = kind(config)
+    curriculum = loop_kind.build(config)
     # Only the state's structure is needed to restore it: its shapes, not a freshly built state.
     template = jax.eval_shape(curriculum.init, jax.random.PRNGKey(config.seed))
     loaded = load_latest_checkpoint(args.run_dir, template, config_lib.to_dict(config))
     if loaded is None:
         raise CheckpointError(f"{args.run_dir} has no checkpoint yet")
     state, update = loaded
-    greedy = config.eval.greedy if args.greedy is None else args.greedy
-    key = jax.random.PRNGKey(args.seed)
-    if config.is_goal_world:
-        from zone.run.train import coverage_grid
-
-        episodes = args.episodes or config.goals.eval_episodes
-        _, rates = coverage_grid(key, config, curriculum,
-                                 curriculum.learner.params(state.protagonist), episodes, greedy)
-        results = {"eval/coverage": float(rates.mean())}
-    elif config.is_domain_world:
-        from zone.evaluate import domain_evaluation
-
-        episodes = args.episodes or config.domains.eval_episodes
-        results = domain_evaluation(key, state.protagonist.actor_params,
-                                    curriculum.sac.evaluation_apply, curriculum.env, episodes,
-                                    config.domains.eval_greedy if args.greedy is None
-                                    else args.greedy)
-    else:
-        mazes = args.mazes or config.eval.mazes
-        episodes = args.episodes or config.eval.episodes
-        results = evaluate(key, state.protagonist.params, state.protagonist.apply_fn,
-                           curriculum.net.initial_carry, config.maze.view_size, tuple(mazes),
-                           episodes, greedy)
+    if args.mazes:
+        config = dataclasses.replace(config, eval=dataclasses.replace(config.eval,
+                                                                      mazes=tuple(args.mazes)))
+    held_out = loop_kind.evaluate(jax.random.PRNGKey(args.seed), config, curriculum,
+                                  state.protagonist, args.episodes, args.greedy)
+    results, episodes = held_out.metrics, held_out.episodes
     write_atomic(args.run_dir / "eval.json", json.dumps(
-        {"update": update, "episodes": episodes, "greedy": greedy, **results}, indent=2).encode())
+        {"update": update, "episodes": episodes, "greedy": held_out.greedy, **results},
+        indent=2).encode())
     print_eval_table(results, title=f"{args.run_dir} at update {update}, {episodes} episodes each")
     return 0
 

@@ -10,8 +10,9 @@ One update is one of the reference's outer iterations:
 It differs from the maze's loop (``zone.curricula.on_policy``) where Goal GAN differs from
 PAIRED: a proposal feeds several learner steps, each episode takes the next goal of the list
 instead of each environment replaying its own task, and the teacher learns from labels, not a
-reward (so GRAD does not apply). REJECT and the difficulty criterion are the same small functions
-(``zone.zpd.refill_indices``, Goal GAN's own label rule).
+reward (so GRAD does not apply). REJECT is ``zone.zpd``'s, as on the maze: the loop's
+``ZoneSettings.criterion`` (the success rate strictly inside ``--reject.success-min/max``) and
+``ZoneSettings.keep``.
 
 Which rollouts decide what:
 
@@ -22,7 +23,8 @@ Which rollouts decide what:
   a goal good when 0.1 < success < 0.9.
 - REJECT needs each goal's difficulty before the student trains on it (Algorithm 1's order), so
   it plays ``score_episodes`` episodes on every proposed goal first, with the student as it is;
-  the goals whose success rate meets the ants' rule (0.1 < s < 0.9) are accepted, the list is
+  the goals whose success rate meets the criterion (the ants' rule, 0.1 < s < 0.9, by default)
+  are accepted, the list is
   refilled from them (each rejected entry replaced by an accepted goal drawn with replacement),
   and the student's episodes play only that list. The teacher is trained on the same
   judgement: the labels are the accept mask. With nothing accepted the student's steps are
@@ -57,30 +59,25 @@ from zone.teachers import goalgan
 
 
 @dataclass(frozen=True)
-class GoalLoopSettings:
+class GoalListSettings:
     """The outer loop's settings (defaults the point maze's in rllab-curriculum).
 
     student_iterations: learner steps per proposal (``inner_iters``).
     labels: ``paths`` (point maze) or ``rollouts`` (ants), see the module's docstring.
     label_episodes: extra episodes per goal for ``rollouts`` labels (``n_traj`` 3).
-    reject: REJECT; score_episodes: the episodes per goal that score it first.
-    train_when_all_rejected: with nothing accepted, train on the unfiltered list.
+    score_episodes: the episodes per goal that score it first, with REJECT.
     only_feasible: play only goals in the world's free space (``only_feasible``).
     pretrain_states, on_policy_states: states of the student's episodes on uniform goals in the
         box for the GAN's pretraining and, each update, for the buffer (0: none).
-    success_band: REJECT's zone, low < success rate < high (``--reject.success-min/max``).
     """
 
     student_iterations: int = 5
     labels: Literal["paths", "rollouts"] = "paths"
     label_episodes: int = 3
-    reject: bool = False
     score_episodes: int = 3
-    train_when_all_rejected: bool = False
     only_feasible: bool = True
     pretrain_states: int = 10_000
     on_policy_states: int = 10_000
-    success_band: tuple[float, float] = (goalgan.RATES_LOW, goalgan.RATES_HIGH)
 
 
 @struct.dataclass
@@ -95,7 +92,7 @@ class GoalSnapshot:
 
 
 @struct.dataclass
-class GoalCurriculumState:
+class GoalListState:
     """What a run carries between updates; ``protagonist`` is the student's learner state."""
 
     student: Any
@@ -108,7 +105,7 @@ class GoalCurriculumState:
         return self.student
 
 
-class GoalCurriculum:
+class GoalListCurriculum:
     """Binds a goal world, Goal GAN, a student network and its learner into the outer loop.
 
     Args:
@@ -119,13 +116,16 @@ class GoalCurriculum:
         net: the student's policy network (``initial_carry`` and the policy call).
         learner: ``zone.learners`` (TRPO, or PPO).
         num_envs: B, the environments of each training rollout (T is the world's horizon).
-        settings: ``GoalLoopSettings``.
+        settings: ``GoalListSettings``.
+        zone: the ZONE techniques (``zone.zpd.ZoneSettings``: REJECT, with a criterion on the
+            goals' success rates; Goal GAN's teacher learns from labels, so GRAD does not apply).
     """
 
     def __init__(self, world, teacher: goalgan.GoalGAN, net, learner, num_envs: int,
-                 settings: GoalLoopSettings = GoalLoopSettings()):
+                 settings: GoalListSettings = GoalListSettings(),
+                 zone: zpd.ZoneSettings = zpd.ZoneSettings()):
         self.env, self.teacher, self.net, self.learner = world, teacher, net, learner
-        self.num_envs, self.settings = num_envs, settings
+        self.num_envs, self.settings, self.zone = num_envs, settings, zone
         self.num_steps = world.max_steps
         self.num_goals = teacher.num_goals
 
@@ -137,7 +137,7 @@ class GoalCurriculum:
         """The student's steps per update, every kind counted (see the module's docstring)."""
         s, horizon = self.settings, self.num_steps
         steps = s.student_iterations * self.num_envs * horizon
-        if s.reject:
+        if self.zone.reject:
             steps += self.num_goals * s.score_episodes * horizon
         elif s.labels == "rollouts":
             steps += self.num_goals * s.label_episodes * horizon
@@ -145,7 +145,7 @@ class GoalCurriculum:
 
     # -- set-up -------------------------------------------------------------------------------
 
-    def init(self, key: jax.Array) -> GoalCurriculumState:
+    def init(self, key: jax.Array) -> GoalListState:
         """A fresh student, and the GAN pretrained on the first policy's visited states."""
         student_key, teacher_key, states_key, pretrain_key, run_key = jax.random.split(key, 5)
         obs = add_batch_axes(self.env.example_observation(), 1, 1)
@@ -157,12 +157,12 @@ class GoalCurriculum:
         # The learner's own randomness (an MLP baseline's weights) on a stream of its own,
         # so that the other draws stay those of runs with a linear baseline.
         student = self.learner.init(jax.random.fold_in(student_key, 1), params)
-        return GoalCurriculumState(student=student, teacher=teacher,
+        return GoalListState(student=student, teacher=teacher,
                                    key=run_key, update=jnp.zeros((), jnp.int32))
 
     # -- one update ---------------------------------------------------------------------------
 
-    def update(self, state: GoalCurriculumState) -> tuple[GoalCurriculumState, dict, Any]:
+    def update(self, state: GoalListState) -> tuple[GoalListState, dict, Any]:
         """One outer iteration. Returns the new state, scalar metrics, and the proposed goals
         with their labels (``GoalSnapshot``)."""
         (key, propose_key, score_key, reject_key, student_key, label_key, states_key,
@@ -180,12 +180,12 @@ class GoalCurriculum:
         list_index, list_usable = jnp.arange(n), usable
         zone_metrics = {}
         trained = jnp.ones((), jnp.bool_)
-        if s.reject:
+        if self.zone.reject:
             rates = self.success_rates(score_key, params, goals, s.score_episodes)
-            accept, _ = goalgan.labels_from_rates(rates, *s.success_band, valid=usable)
-            list_index = zpd.refill_indices(reject_key, accept)
-            list_usable = jnp.where(accept.any(), usable[list_index], usable)
-            trained = accept.any() | s.train_when_all_rejected
+            accept = self.zone.criterion(rates) & usable
+            kept = self.zone.keep(reject_key, accept, judged=usable)
+            list_index, trained = kept.indices, kept.trains
+            list_usable = usable[list_index]
             zone_metrics["zone/student_trained"] = trained.astype(jnp.float32)
 
         # Train the student on episodes over the list.
@@ -194,8 +194,8 @@ class GoalCurriculum:
         student, episodes, learner_metrics = self._train_student(student_key, state.student,
                                                                  world, list_index, trained)
 
-        # Label the goals and train the teacher.
-        if s.reject:
+        # Label the goals and train the teacher (with REJECT, on the criterion's judgement).
+        if self.zone.reject:
             labels, valid = accept, usable
         elif s.labels == "paths":
             labels, valid = goalgan.labels_from_counts(episodes["rate"], episodes["count"])
@@ -205,7 +205,7 @@ class GoalCurriculum:
             rates = self.success_rates(label_key, self.learner.params(student), goals,
                                        s.label_episodes)
             labels, valid = goalgan.labels_from_rates(rates, valid=usable)
-        zone_metrics["zone/rejection_rate"] = 1.0 - goalgan.labelled_share(labels, valid)
+        zone_metrics["zone/rejection_rate"] = zpd.rejection_rate(labels, judged=valid)
         visited = (self.visited_states(states_key, self.learner.params(student),
                                        s.on_policy_states) if s.on_policy_states else None)
         teacher, teacher_metrics = self.teacher.update(
@@ -221,7 +221,7 @@ class GoalCurriculum:
             **{f"teacher/{name}": v for name, v in self.env.task_metrics(goals).items()},
             **{f"teacher/{name}": v for name, v in teacher_metrics.items()},
         }
-        state = GoalCurriculumState(student=student, teacher=teacher, key=key,
+        state = GoalListState(student=student, teacher=teacher, key=key,
                                     update=state.update + 1)
         return state, metrics, GoalSnapshot(goals=goals, labels=labels, valid=valid,
                                             episodes=episodes["count"])
@@ -287,6 +287,11 @@ class GoalCurriculum:
         reached = self.env.achieved(trajectory.obs).swapaxes(0, 1)
         return reached.reshape(-1, reached.shape[-1])[:count]
 
-    def run(self, state: GoalCurriculumState, num_updates: int):
+    def run(self, state: GoalListState, num_updates: int):
         """``num_updates`` updates in one program (``zone.curricula.on_policy.run_updates``)."""
         return run_updates(self.update, state, num_updates)
+
+
+# The names before the layout's move, kept for one release.
+GoalCurriculum, GoalLoopSettings, GoalCurriculumState = (GoalListCurriculum, GoalListSettings,
+                                                         GoalListState)

@@ -40,32 +40,28 @@ import jax.numpy as jnp
 from flax import struct
 
 from zone import zpd
-from zone.curricula.off_policy_goals import DomainSnapshot, play
+from zone.curricula.off_policy_goals import RoundSnapshot, play
 from zone.evaluate import run_episodes
 from zone.learners import replay
 from zone.learners.sac import SAC, SACState
 from zone.teachers.domain_gan import DomainGAN, DomainGANState as GANState
-from zone.teachers.goalgan import RATES_HIGH, RATES_LOW, labels_from_rates
+from zone.teachers.goalgan import labels_from_rates
 
 
 @dataclass(frozen=True)
-class DomainGANLoopSettings:
+class GoalRoundSettings:
     """evaluations: episodes per evaluation round (the paper's 3; the reference's default 1).
     retrain_every: rounds between training rounds. pretrain_states: the first policy's states
-    the GAN is pretrained on. reject: REJECT. train_when_all_rejected: with none in the zone,
-    train on the whole list. success_band: REJECT's zone, low < mean success < high
-    (``--reject.success-min/max``; the GAN's own labels keep its 0.1 and 0.9)."""
+    the GAN is pretrained on. (REJECT's settings are the loop's ``zone``: its criterion on the
+    goals' mean success, ``--reject.success-min/max``; the GAN's own labels keep 0.1 and 0.9.)"""
 
     evaluations: int = 3
     retrain_every: int = 500
     pretrain_states: int = 100_000
-    reject: bool = False
-    train_when_all_rejected: bool = False
-    success_band: tuple[float, float] = (RATES_LOW, RATES_HIGH)
 
 
 @struct.dataclass
-class DomainGoalGANState:
+class GoalRoundState:
     """The student (SAC state and buffer with a leading axis of 1, its learning steps (1,)),
     every step played (), the GAN, the goal list (N, d) with its playable slots (N,) and each
     goal's evaluations (their summed success rates and count, (N,))."""
@@ -99,12 +95,16 @@ def first_copies(goals: jax.Array, valid: jax.Array) -> jax.Array:
     return valid & ~earlier
 
 
-class DomainGoalGAN:
-    """Binds a goal domain, CuSP's Goal GAN and a SAC student into the rounds."""
+class GoalRoundCurriculum:
+    """Binds a goal domain, CuSP's Goal GAN and a SAC student into the rounds; ``zone``
+    (``zone.zpd.ZoneSettings``) is REJECT, with a criterion on the goals' mean success (the
+    GAN learns from labels, so GRAD does not apply)."""
 
     def __init__(self, world, teacher: DomainGAN, sac: SAC,
-                 settings: DomainGANLoopSettings = DomainGANLoopSettings()):
+                 settings: GoalRoundSettings = GoalRoundSettings(),
+                 zone: zpd.ZoneSettings = zpd.ZoneSettings()):
         self.env, self.teacher, self.sac, self.settings = world, teacher, sac, settings
+        self.zone = zone
         self.num_steps = world.max_steps
         self.num_goals = teacher.config.first_goals
         self.obs_dim = world.observation_space.shape[0]
@@ -117,7 +117,7 @@ class DomainGoalGAN:
 
     # -- set-up -------------------------------------------------------------------------------
 
-    def init(self, key: jax.Array) -> DomainGoalGANState:
+    def init(self, key: jax.Array) -> GoalRoundState:
         """A fresh student, the GAN pretrained on the first policy's states, the first list."""
         student_key, teacher_key, states_key, pretrain_key, propose_key, run_key = \
             jax.random.split(key, 6)
@@ -128,7 +128,7 @@ class DomainGoalGAN:
         teacher, goals, valid = self.teacher.propose(propose_key, teacher, jnp.bool_(True))
         buffer = replay.init(self.sac.config.replay_capacity, self.obs_dim, self.action_dim)
         zeros = jnp.zeros(self.num_goals)
-        return DomainGoalGANState(
+        return GoalRoundState(
             students=jax.tree_util.tree_map(lambda x: x[None], student),
             buffers=jax.tree_util.tree_map(lambda x: x[None], buffer),
             student_steps=jnp.zeros(1, jnp.int32), env_steps=jnp.zeros((), jnp.int32),
@@ -159,13 +159,13 @@ class DomainGoalGAN:
 
     # -- one round ----------------------------------------------------------------------------
 
-    def update(self, state: DomainGoalGANState):
+    def update(self, state: GoalRoundState):
         """One round (a training round every ``retrain_every``, else an evaluation round).
-        Returns the new state, scalar metrics and a ``DomainSnapshot`` of the round's goal."""
+        Returns the new state, scalar metrics and a ``RoundSnapshot`` of the round's goal."""
         retrain = state.update % self.settings.retrain_every == 0
         return jax.lax.cond(retrain, self._training_round, self._evaluation_round, state)
 
-    def _evaluation_round(self, state: DomainGoalGANState):
+    def _evaluation_round(self, state: GoalRoundState):
         key, play_key = jax.random.split(state.key)
         count = state.playable.sum()
         order = jnp.argsort(~state.playable, stable=True)
@@ -184,13 +184,11 @@ class DomainGoalGAN:
         metrics = self._metrics(state, {"student/solve_rate": rate,
                                         "student/return": returns.mean(),
                                         "student/episode_length": lengths.mean()})
-        low, high = self.settings.success_band
-        in_zone = (rate > low) & (rate < high)
+        in_zone = self._in_zone(rate)
         return state, metrics, self._snapshot(goal, in_zone, rate)
 
-    def _training_round(self, state: DomainGoalGANState):
+    def _training_round(self, state: GoalRoundState):
         key, reject_key, play_key, gan_key, propose_key = jax.random.split(state.key, 5)
-        s = self.settings
         rates = state.success_sum / jnp.maximum(state.evaluated, 1)
         labelled = state.playable & (state.evaluated > 0)
         labels, _ = labels_from_rates(rates, valid=labelled)
@@ -199,13 +197,12 @@ class DomainGoalGAN:
         indices = jnp.arange(self.num_goals)
         active = state.playable
         metrics = {}
-        if s.reject:
-            judged = labelled.any()
-            accept, _ = labels_from_rates(rates, *s.success_band, valid=labelled)
-            refill = zpd.refill_indices(reject_key, accept)
-            indices = jnp.where(judged & accept.any(), jnp.where(state.playable, refill, indices),
-                                indices)
-            trains = ~judged | accept.any() | s.train_when_all_rejected
+        in_zone = labels
+        if self.zone.reject:
+            in_zone = self.zone.criterion(rates) & labelled
+            kept = self.zone.keep(reject_key, in_zone, judged=labelled)
+            indices = jnp.where(state.playable, kept.indices, indices)
+            trains = ~labelled.any() | kept.trains   # nothing judged yet: the whole list
             active = state.playable & trains
             metrics["zone/student_trained"] = trains.astype(jnp.float32)
 
@@ -245,10 +242,8 @@ class DomainGoalGAN:
         teacher = keep(proposed, state.teacher)
         goals = jnp.where(first, state.goals, goals)
         playable = jnp.where(first, state.playable, first_copies(goals, valid))
-        in_zone = accept if s.reject else labels   # REJECT's band, or the labels' own
         metrics["zone/rejection_rate"] = jnp.where(
-            first | ~labelled.any(), jnp.nan,
-            1.0 - (in_zone & labelled).sum() / jnp.maximum(labelled.sum(), 1))
+            first, jnp.nan, zpd.rejection_rate(in_zone, judged=labelled))
         metrics.update({f"teacher/gan_{name}": jnp.where(first, jnp.nan, v)
                         for name, v in gan_metrics.items()})
         zeros = jnp.zeros(self.num_goals)
@@ -267,21 +262,28 @@ class DomainGoalGAN:
                "teacher/gan_generator_loss", "teacher/gan_labelled_goals",
                "teacher/gan_good_share")
 
-    def _metrics(self, state: DomainGoalGANState, given: dict) -> dict:
+    def _metrics(self, state: GoalRoundState, given: dict) -> dict:
         """Both kinds of round report the same metrics (NaN where a round has none)."""
-        names = self.METRICS + (("zone/student_trained",) if self.settings.reject else ())
+        names = self.METRICS + (("zone/student_trained",) if self.zone.reject else ())
         metrics = {name: jnp.asarray(given.get(name, jnp.nan), jnp.float32) for name in names}
         metrics["env_steps"] = state.env_steps.astype(jnp.float32)
         metrics["teacher/goals"] = state.playable.sum().astype(jnp.float32)
         return metrics
 
+    def _in_zone(self, rate: jax.Array) -> jax.Array:
+        """Whether an evaluated goal's success is in the zone: REJECT's criterion where it is
+        on, else the GAN's label rule (the pictures colour goals by it)."""
+        if self.zone.reject:
+            return self.zone.criterion(rate)
+        return labels_from_rates(rate)[0]
+
     @staticmethod
-    def _snapshot(goal: jax.Array, in_zone: jax.Array, rate: jax.Array) -> DomainSnapshot:
-        return DomainSnapshot(goals=goal[None], regret=jnp.zeros(1), accept=in_zone[None],
+    def _snapshot(goal: jax.Array, in_zone: jax.Array, rate: jax.Array) -> RoundSnapshot:
+        return RoundSnapshot(goals=goal[None], regret=jnp.zeros(1), accept=in_zone[None],
                               protagonist_success=jnp.asarray(rate, jnp.float32)[None],
                               antagonist_success=jnp.full(1, jnp.nan))
 
-    def run(self, state: DomainGoalGANState, num_updates: int):
+    def run(self, state: GoalRoundState, num_updates: int):
         """``num_updates`` rounds in one program, every round's snapshot kept."""
         def body(state, _):
             state, metrics, snapshot = self.update(state)
@@ -289,3 +291,8 @@ class DomainGoalGAN:
 
         state, (metrics, snapshots) = jax.lax.scan(body, state, None, length=num_updates)
         return state, metrics, snapshots
+
+
+# The names before the layout's move, kept for one release.
+DomainGoalGAN, DomainGANLoopSettings = GoalRoundCurriculum, GoalRoundSettings
+DomainGoalGANState = GoalRoundState

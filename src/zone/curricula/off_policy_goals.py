@@ -46,7 +46,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -62,30 +62,21 @@ NUM_STUDENTS = 2
 
 
 @dataclass(frozen=True)
-class DomainLoopSettings:
+class OffPolicyGoalSettings:
     """The round's settings (see the module's docstring).
 
-    num_goals: K, goals per round. reject: REJECT. difficulty: REJECT's measure (success or
-    return). utility: U in regret (return: the discounted dense return, or success).
-    grad_mode: GRAD's combination (None: no GRAD). grad_weight: ``add``'s weight. grad_norms:
-    compute the norms for the logs where GRAD does not need them. filter_teacher: the teacher
-    learns from the kept goals only (with REJECT). train_when_all_rejected: with nothing kept,
-    write the round's episodes anyway.
+    num_goals: K, goals per round. difficulty: the measure whose regret REJECT's criterion
+    reads (success or return). utility: U in regret (return: the discounted dense return, or
+    success). REJECT's and GRAD's settings are the loop's ``zone``.
     """
 
     num_goals: int = 1
-    reject: bool = False
     difficulty: Literal["success", "return"] = "success"
     utility: Literal["return", "success"] = "return"
-    grad_mode: Optional[zpd.GradMode] = None
-    grad_weight: float = 1.0
-    grad_norms: bool = True
-    filter_teacher: bool = True
-    train_when_all_rejected: bool = False
 
 
 @struct.dataclass
-class DomainCurriculumState:
+class OffPolicyGoalState:
     """What a run carries between rounds: the students' SAC states and replay buffers (leading
     axis 2, protagonist first), each student's environment steps so far (2,), the teacher."""
 
@@ -121,7 +112,7 @@ class Episodes:
 
 
 @struct.dataclass
-class DomainSnapshot:
+class RoundSnapshot:
     """A round's goals (K, d), regret, REJECT's verdict and both students' success (K,)."""
 
     goals: jax.Array
@@ -239,7 +230,7 @@ def split_grid(key: jax.Array, rows: int, columns: int) -> jax.Array:
     return keys.reshape((rows, columns) + keys.shape[1:])
 
 
-class DomainCurriculum:
+class OffPolicyGoalCurriculum:
     """Binds a goal domain, the goal teacher and two SAC students into the round.
 
     Args:
@@ -248,12 +239,14 @@ class DomainCurriculum:
             is the state the teacher sees).
         teacher: ``zone.teachers.goal_sac.GoalTeacher``.
         sac: the students' ``SAC`` (both students share its settings).
-        settings: ``DomainLoopSettings``.
+        settings: ``OffPolicyGoalSettings``.
     """
 
     def __init__(self, world, teacher: GoalTeacher, sac: SAC,
-                 settings: DomainLoopSettings = DomainLoopSettings()):
+                 settings: OffPolicyGoalSettings = OffPolicyGoalSettings(),
+                 zone: zpd.ZoneSettings = zpd.ZoneSettings(criterion=zpd.positive_regret)):
         self.env, self.teacher, self.sac, self.settings = world, teacher, sac, settings
+        self.zone = zone
         self.num_goals = settings.num_goals
         self.num_steps = world.max_steps
         self.goal_dim = len(world.goal_low)
@@ -268,13 +261,13 @@ class DomainCurriculum:
 
     # -- set-up -------------------------------------------------------------------------------
 
-    def init(self, key: jax.Array) -> DomainCurriculumState:
+    def init(self, key: jax.Array) -> OffPolicyGoalState:
         """Fresh students (independent keys), empty buffers, a fresh teacher."""
         student_key, teacher_key, run_key = jax.random.split(key, 3)
         # One init per student, stacked (``SAC.init`` explains why not a vmap).
         students = [self.sac.init(k) for k in jax.random.split(student_key, NUM_STUDENTS)]
         buffer = replay.init(self.sac.config.replay_capacity, self.obs_dim, self.action_dim)
-        return DomainCurriculumState(
+        return OffPolicyGoalState(
             students=jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *students),
             buffers=jax.tree_util.tree_map(lambda x: jnp.stack([x] * NUM_STUDENTS), buffer),
             student_steps=jnp.zeros(NUM_STUDENTS, jnp.int32),
@@ -288,8 +281,8 @@ class DomainCurriculum:
 
     # -- one round ----------------------------------------------------------------------------
 
-    def update(self, state: DomainCurriculumState):
-        """One round. Returns the new state, scalar metrics and a ``DomainSnapshot``."""
+    def update(self, state: OffPolicyGoalState):
+        """One round. Returns the new state, scalar metrics and a ``RoundSnapshot``."""
         (key, start_key, propose_key, play_key, reject_key, grad_key,
          teacher_key) = jax.random.split(state.key, 7)
         s, k = self.settings, self.num_goals
@@ -300,7 +293,7 @@ class DomainCurriculum:
 
         # The students play them, learning as they go; the protagonist's steps are held back
         # for REJECT's verdict.
-        holds = jnp.array([s.reject, False])
+        holds = jnp.array([self.zone.reject, False])
         students, buffers, steps, episodes, learner = play(
             self.env, self.sac, play_key, state.students, state.buffers, state.student_steps, goals, holds)
         mine = jax.tree_util.tree_map(lambda x: x[PROTAGONIST], episodes)
@@ -308,27 +301,28 @@ class DomainCurriculum:
 
         # Evaluate tasks: regret and REJECT's difficulty.
         regret = self._measure(theirs, s.utility) - self._measure(mine, s.utility)
-        accept = zpd.positive_regret(self._measure(theirs, s.difficulty)
+        accept = self.zone.criterion(self._measure(theirs, s.difficulty)
                                      - self._measure(mine, s.difficulty))
         protagonist = jax.tree_util.tree_map(lambda x: x[PROTAGONIST], students)
         zone_metrics = {"zone/rejection_rate": zpd.rejection_rate(accept)}
-        if s.reject:
-            kept_buffer, kept = self._write_kept(reject_key, jax.tree_util.tree_map(
-                lambda x: x[PROTAGONIST], buffers), mine, accept)
+
+        # REJECT: the protagonist learns only from the goals in the zone, refilled to K.
+        if self.zone.reject:
+            kept_buffer, kept = self._write_kept(self.zone.keep(reject_key, accept),
+                                                 jax.tree_util.tree_map(
+                                                     lambda x: x[PROTAGONIST], buffers), mine)
             buffers = jax.tree_util.tree_map(lambda all_, one: all_.at[PROTAGONIST].set(one),
                                              buffers, kept_buffer)
             zone_metrics["zone/kept_steps"] = kept
 
         # Train the teacher: regret, with GRAD the protagonist's gradient norms.
-        reward = self.teacher.reward(regret)
-        if s.grad_mode is not None or s.grad_norms:
+        norms = None
+        if self.zone.needs_task_norms:
             norms = self.grad_norms(grad_key, protagonist, mine)
             zone_metrics["zone/grad_norm"] = norms.mean()
-            if s.grad_mode is not None:
-                reward = zpd.teacher_reward(reward, norms, s.grad_mode, s.grad_weight)
-        keep = accept if (s.reject and s.filter_teacher) else jnp.ones(k, jnp.bool_)
+        reward = self.zone.teacher_reward(self.teacher.reward(regret), norms)
         teacher, teacher_metrics = self.teacher.update(teacher_key, state.teacher, proposal,
-                                                       reward, keep)
+                                                       reward, self.zone.teacher_mask(accept, k))
 
         metrics = {
             "env_steps": steps[PROTAGONIST].astype(jnp.float32),
@@ -341,9 +335,9 @@ class DomainCurriculum:
             **{f"teacher/{name}": v for name, v in self.env.task_metrics(goals).items()},
             **{f"teacher/sac_{name}": v for name, v in teacher_metrics.items()},
         }
-        state = DomainCurriculumState(students=students, buffers=buffers, student_steps=steps,
+        state = OffPolicyGoalState(students=students, buffers=buffers, student_steps=steps,
                                       teacher=teacher, key=key, update=state.update + 1)
-        return state, metrics, DomainSnapshot(goals=goals, regret=regret, accept=accept,
+        return state, metrics, RoundSnapshot(goals=goals, regret=regret, accept=accept,
                                               protagonist_success=mine.success,
                                               antagonist_success=theirs.success)
 
@@ -356,16 +350,14 @@ class DomainCurriculum:
             return episodes.success.astype(jnp.float32)
         return episodes.discounted
 
-    def _write_kept(self, key, buffer: replay.ReplayBuffer, episodes: Episodes, accept):
+    @staticmethod
+    def _write_kept(kept: zpd.Kept, buffer: replay.ReplayBuffer, episodes: Episodes):
         """REJECT: the protagonist's held episodes written to its buffer, the kept ones only,
         each rejected one's place taken by a kept one (with nothing kept: none, unless
         ``train_when_all_rejected``: all). Returns (buffer, the share of the round's steps
         written)."""
-        indices = zpd.refill_indices(key, accept)
-        chosen = jax.tree_util.tree_map(lambda x: jnp.take(x, indices, axis=1),
-                                        episodes.transitions)
-        writes = accept.any() | self.settings.train_when_all_rejected
-        mask = jnp.take(episodes.alive, indices, axis=1) & writes
+        chosen = zpd.select(episodes.transitions, kept.indices, axis=1)
+        mask = jnp.take(episodes.alive, kept.indices, axis=1) & kept.trains
         flat = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), chosen)
         buffer = replay.add(buffer, flat, mask=mask.reshape(-1))
         taken = jnp.maximum(episodes.alive.sum(), 1)
@@ -389,7 +381,7 @@ class DomainCurriculum:
                 f"{prefix}/solve_rate": episodes.success.mean(),
                 f"{prefix}/episode_length": episodes.length.mean()}
 
-    def run(self, state: DomainCurriculumState, num_updates: int):
+    def run(self, state: OffPolicyGoalState, num_updates: int):
         """``num_updates`` rounds in one program: the state, the metrics and the snapshots of
         every round, stacked (a round proposes few goals, and the pictures draw them all)."""
         if num_updates == 1:
@@ -402,3 +394,8 @@ class DomainCurriculum:
 
         state, (metrics, snapshots) = jax.lax.scan(body, state, None, length=num_updates)
         return state, metrics, snapshots
+
+
+# The names before the layout's move, kept for one release.
+DomainCurriculum, DomainLoopSettings = OffPolicyGoalCurriculum, OffPolicyGoalSettings
+DomainCurriculumState, DomainSnapshot = OffPolicyGoalState, RoundSnapshot

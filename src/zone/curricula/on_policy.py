@@ -30,8 +30,7 @@ the compiled metrics, left out of the logs).
 from __future__ import annotations
 
 import functools
-from dataclasses import dataclass
-from typing import Any, Callable, Literal, Optional
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
@@ -40,6 +39,7 @@ from flax import struct
 from flax.training.train_state import TrainState
 
 from zone import tree, zpd
+from zone.zpd import ZoneSettings
 from zone.learners import ppo, rollout
 from zone import scores as scores_lib
 from zone.envs.base import World, add_batch_axes
@@ -105,48 +105,6 @@ def value_scores(trajectory: rollout.Trajectory, end: rollout.RolloutEnd,
                             config.bootstrap_time_limits, config.bootstrap_rollout_end)
     return (scores_lib.positive_value_loss(advantages, trajectory.done),
             scores_lib.episode_time_average(trajectory.values, trajectory.done))
-
-
-@dataclass(frozen=True)
-class ZoneSettings:
-    """Which ZONE techniques a curriculum applies, and how.
-
-    criterion: the algorithm's difficulty criterion, ``TaskScores -> (K,) accept mask``, or None.
-        It is evaluated (and its rejection rate logged) whether or not REJECT is on.
-    reject: REJECT: train on the accepted tasks only (needs a criterion).
-    train_when_all_rejected: train on the whole batch when every task is rejected (otherwise
-        that update's protagonist step, and a filtered teacher's, are skipped).
-    filter_antagonist, filter_teacher: let the antagonist / the teacher learn from the filtered
-        batch too (the teacher does by default, as in Algorithm 1).
-    grad_mode: GRAD's reward combination (``zpd.teacher_reward``: add, multiply, grad_only);
-        None is no GRAD.
-    grad_weight: lambda in ``regret + lambda * g``.
-    grad_signal: what g is: ``task``, each task's gradient norm at the parameters before the
-        update (the paper's GRAD); ``update``, the norm of the protagonist's actual parameter
-        change in the update, ||delta theta||, the same for every task of the batch (Algorithm 1
-        passes delta theta to the teacher). It is 0 for an update the protagonist skips.
-    grad_norms: compute the per-task gradient norms for the diagnostics even without GRAD.
-    """
-
-    criterion: Optional[Callable[[TaskScores], jax.Array]] = None
-    reject: bool = False
-    train_when_all_rejected: bool = False
-    filter_antagonist: bool = False
-    filter_teacher: bool = True
-    grad_mode: Optional[zpd.GradMode] = None
-    grad_weight: float = 1.0
-    grad_signal: Literal["task", "update"] = "task"
-    grad_norms: bool = True
-
-    def __post_init__(self):
-        if self.reject and self.criterion is None:
-            raise ValueError("REJECT needs a difficulty criterion")
-
-    @property
-    def needs_task_norms(self) -> bool:
-        """Whether an update computes the per-task gradient norms: GRAD pays them, or the
-        diagnostics log them."""
-        return (self.grad_mode is not None and self.grad_signal == "task") or self.grad_norms
 
 
 class Curriculum:
@@ -220,21 +178,19 @@ class Curriculum:
         train = jnp.ones((s,), jnp.bool_)
         # Whether the teacher trains: None when nothing can skip it (no masking in the program).
         teacher_indices, teacher_trained = everything, None
-        teacher_mask = self._teacher_mask(scores)
+        teacher_mask = self.zone.teacher_mask(scores.accept, k)
 
         # REJECT: the protagonist (and the teacher) keep the tasks in the zone, refilled to K.
         if self.zone.reject:
-            accept = scores.accept
-            kept = zpd.refill_indices(reject_key, accept)
-            trained = accept.any() | self.zone.train_when_all_rejected
-            indices = indices.at[PROTAGONIST].set(kept)
-            train = train.at[PROTAGONIST].set(trained)
+            kept = self.zone.keep(reject_key, scores.accept)
+            indices = indices.at[PROTAGONIST].set(kept.indices)
+            train = train.at[PROTAGONIST].set(kept.trains)
             if s > 1 and self.zone.filter_antagonist:
-                indices = indices.at[ANTAGONIST].set(kept)
-                train = train.at[ANTAGONIST].set(trained)
+                indices = indices.at[ANTAGONIST].set(kept.indices)
+                train = train.at[ANTAGONIST].set(kept.trains)
             if self.zone.filter_teacher:
-                teacher_indices, teacher_trained = kept, trained
-                zone_metrics["zone/teacher_trained"] = trained.astype(jnp.float32)
+                teacher_indices, teacher_trained = kept.indices, kept.trains
+                zone_metrics["zone/teacher_trained"] = kept.trains.astype(jnp.float32)
 
         # A replay teacher may keep the students off a batch (Robust PLR's new levels).
         gate = self.teacher.trains_student(proposal) if hasattr(self.teacher, "trains_student") else None
@@ -348,11 +304,7 @@ class Curriculum:
     def _teacher_reward(self, scores: TaskScores, proposal) -> jax.Array:
         """What the teacher is paid per task: its own reward, combined with GRAD's gradient
         norms where GRAD is on."""
-        reward = self.teacher.reward(scores, proposal)
-        if self.zone.grad_mode is None:
-            return reward
-        return zpd.teacher_reward(reward, scores.grad_norms, self.zone.grad_mode,
-                                  self.zone.grad_weight)
+        return self.zone.teacher_reward(self.teacher.reward(scores, proposal), scores.grad_norms)
 
     # -- a teacher's own evaluation of candidate tasks (SFL), between updates -----------------
 
@@ -397,14 +349,7 @@ class Curriculum:
         scores = jax.lax.map(one, (jax.random.split(key, n // batch_size), chunks))
         scores = jax.tree_util.tree_map(lambda x: x.reshape((n,) + x.shape[2:]), scores)
         return scores.replace(teacher_reward=self._teacher_reward(scores, None),
-                              teacher_mask=self._teacher_mask(scores))
-
-    def _teacher_mask(self, scores: TaskScores) -> jax.Array:
-        """(K,) bool: the tasks the teacher learns from, REJECT's accepted ones where it filters
-        the teacher, else every one."""
-        if self.zone.reject and self.zone.filter_teacher:
-            return scores.accept
-        return jnp.ones(scores.regret.shape, jnp.bool_)
+                              teacher_mask=self.zone.teacher_mask(scores.accept, n))
 
     # -- the pieces, each for one student (vmapped over the students) ------------------------
 

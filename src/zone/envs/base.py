@@ -59,6 +59,36 @@ class World(Protocol):
     def restart(self, key: jax.Array, state: Any): ...
 
 
+class GoalWorld(World, Protocol):
+    """A world whose tasks are goals, points of a box (the goal worlds of ``zone.envs.goals`` and
+    the goal domains of ``zone.envs.domains``): what the goal loops (``zone.curricula``) and the
+    run's evaluation and pictures need beyond ``World``. Equal worlds hash equal (a world is a
+    static argument of ``jit``: ``TaskWorld`` gives it).
+
+    - ``reset_to_level(key, goal (d,)) -> (obs, state)``; ``max_steps``: the horizon.
+    - ``goal_low``, ``goal_high``: the teacher's box (d,).
+    - ``achieved(obs (..., D)) -> (..., d)``: the goal coordinates an observation has reached
+      (the GANs' pretraining and on-policy states).
+    - ``task_metrics(goals (K, d)) -> dict`` of scalars, logged under ``teacher/``.
+    - A goal world (the goal-list loop) also gives ``feasible(goals (N, d)) -> (N,) bool`` (in
+      the free space), ``coverage_goals() -> (M, d)`` (the held-out grid of ``eval/coverage``),
+      ``position(state) -> (2,)`` and ``eps``, the distance that reaches a goal (the pictures'
+      paths).
+    - A goal domain (the SAC loops) also gives ``test_cases()``: its held-out goals, in and out
+      of the training distribution (``zone.evaluate.domain_evaluation``).
+    """
+
+    max_steps: int
+    goal_low: Any
+    goal_high: Any
+
+    def reset_to_level(self, key: jax.Array, goal: jax.Array): ...
+
+    def achieved(self, obs: jax.Array) -> jax.Array: ...
+
+    def task_metrics(self, goals: jax.Array) -> dict: ...
+
+
 class TaskWorld:
     """The accessors every world set by a frozen task dataclass shares (the ants, the MuJoCo
     goal domains): equality and hashing by type and task (so a world can be a static argument

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from zone.envs.domains.worlds import NAMES as DOMAINS
+from zone.envs.catalog import GOAL_DOMAINS as DOMAINS
 from zone.report.figures import SMOOTHING, band_plot, figure_files, group_colours
 from zone.report.html import cell, img, runs_table, score_table
 from zone.report.runs import Group, Run, base_of, three_points

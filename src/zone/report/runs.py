@@ -102,10 +102,9 @@ def read_rows(path: Path) -> list[dict]:
 
 def _known_worlds() -> set[str]:
     """The worlds a run can train in: the maze, the goal worlds and the goal domains."""
-    from zone.envs.domains.worlds import NAMES as DOMAINS
-    from zone.envs.goals.worlds import NAMES as GOAL_WORLDS
+    from zone.envs.catalog import WORLDS
 
-    return {"maze", *GOAL_WORLDS, *DOMAINS}
+    return set(WORLDS)
 
 
 def config_problem(config) -> str | None:

@@ -18,8 +18,7 @@ from typing import Annotated, Literal, Optional
 
 import tyro
 
-from zone.envs.domains import worlds as domain_worlds
-from zone.envs.goals import worlds as goal_worlds
+from zone.envs import catalog
 from zone.learners.ppo import PPOConfig
 from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
@@ -81,11 +80,10 @@ class GradConfig:
     log_norms: Literal["auto", "on", "off"] = "auto"
 
 
-# The goal worlds (``zone.envs.goals.worlds``) and the goal domains
-# (``zone.envs.domains.worlds``).
-GOAL_WORLDS = goal_worlds.NAMES
-DOMAIN_WORLDS = domain_worlds.NAMES
-WORLDS = ("maze",) + GOAL_WORLDS + DOMAIN_WORLDS
+# The goal worlds and the goal domains (``zone.envs.catalog``).
+GOAL_WORLDS = catalog.GOAL_WORLDS
+DOMAIN_WORLDS = catalog.GOAL_DOMAINS
+WORLDS = catalog.WORLDS
 
 
 @dataclass(frozen=True)

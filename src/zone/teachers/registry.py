@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable, Optional
 
-from zone.envs.domains import worlds as domain_worlds
+from zone.envs import catalog
 from zone.teachers.base import Teacher
 from zone.teachers.dr import DomainRandomisation
 from zone.teachers.goalgan import GoalGAN
@@ -19,7 +19,7 @@ from zone.teachers.paired import PAIREDTeacher
 
 ZONES = ("none", "reject", "grad", "reject+grad")
 # Du et al.'s goal domains, where PAIRED's teacher is SAC.
-DOMAINS = domain_worlds.NAMES
+DOMAINS = catalog.GOAL_DOMAINS
 
 
 @dataclass(frozen=True)
@@ -106,7 +106,7 @@ TEACHERS: dict[str, TeacherEntry] = {
                             zones=("none", "reject"), base="goalgan",
                             why_not="Goal GAN's teacher learns from labels, not a reward, so GRAD "
                                     "has nothing to reward",
-                            worlds=("point-umaze", "point-spiral", "ant", "ant-maze") + DOMAINS),
+                            worlds=catalog.GOAL_WORLDS + DOMAINS),
     # The replay teachers: GRAD enters their level scores (zone.teachers.plr).
     "plr": TeacherEntry(build=lambda config: _plr(config, robust=False), learns=True,
                         antagonist=False, zones=ZONES, base="plr"),
