@@ -104,3 +104,26 @@ def test_no_import_circles():
 def test_the_top_level_holds_a_handful_of_files():
     top = sorted(p.name for p in PACKAGE.glob("*.py") if p.name != "__init__.py")
     assert len(top) <= MOST_TOP_LEVEL_FILES, top
+
+
+# The config decides which kind of loop a run is (``TrainConfig.loop``); everything above it
+# reads the table of loop kinds (``zone.run.loops.LOOPS``) instead of asking for the world.
+WORLD_QUESTIONS = {"is_goal_world", "is_domain_world"}
+MAY_ASK = {"zone.run.config", "zone.teachers.registry"}   # the config's own rules; the teachers
+# built per world family
+
+
+def test_above_the_config_nothing_asks_which_world_a_run_is_on():
+    asking = sorted(f"{name} reads .{node.attr}" for name, path in modules().items()
+                    if name not in MAY_ASK
+                    for node in ast.walk(ast.parse(path.read_text()))
+                    if isinstance(node, ast.Attribute) and node.attr in WORLD_QUESTIONS)
+    assert not asking, "\n".join(asking)
+
+
+def test_every_kind_of_loop_has_one_row_of_the_table():
+    from zone.run.loops import LOOPS
+    from zone.zpd import ACTING_SETTINGS
+
+    kinds = {p.stem for p in (PACKAGE / "curricula").glob("*.py")} - {"__init__", "base"}
+    assert set(LOOPS) == kinds == set(ACTING_SETTINGS)

@@ -6,6 +6,7 @@ import itertools
 
 import pytest
 
+from zone.curricula import Loop
 from zone.curricula.on_policy import Curriculum
 from zone.curricula.off_policy_goals import OffPolicyGoalCurriculum
 from zone.curricula.goal_rounds import GoalRoundCurriculum
@@ -29,6 +30,7 @@ def test_every_entry_builds_each_of_its_variants(algo):
                                                 "world": world,
                                                 "dr": {"num_walls": 3, "new_level_per_episode": False}})
         curriculum = build_curriculum(config)
+        assert isinstance(curriculum, Loop)   # what the trainer, zone eval and zone bench use
         if world == "maze":
             assert isinstance(curriculum, Curriculum)
             assert curriculum.num_students == (2 if info.antagonist else 1)

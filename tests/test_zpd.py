@@ -48,6 +48,49 @@ def test_criteria():
                                   [False, True, True, True, False])
 
 
+def test_goal_gans_band_excludes_its_ends_and_each_loop_has_its_criterion():
+    rates = jnp.array([0.1, 0.2, 0.9, 0.5])
+    np.testing.assert_array_equal(zpd.strictly_inside(rates, 0.1, 0.9), [False, True, False, True])
+    band = zpd.RejectConfig(success_min=0.2, success_max=0.6)
+    for loop in ("goal_lists", "goal_rounds"):
+        np.testing.assert_array_equal(zpd.criterion(band, loop)(rates), [False, False, False, True])
+    np.testing.assert_array_equal(zpd.criterion(band, "off_policy_goals")(jnp.array([0.0, 0.3])),
+                                  [False, True])
+
+
+def test_the_rejection_rate_counts_the_judged_tasks_only():
+    accept = jnp.array([True, False, False, True])
+    judged = jnp.array([True, True, False, False])
+    assert float(zpd.rejection_rate(accept, judged)) == pytest.approx(0.5)
+    assert np.isnan(float(zpd.rejection_rate(accept, jnp.zeros(4, bool))))
+
+
+@pytest.mark.parametrize("train_anyway", [False, True])
+@pytest.mark.parametrize("filter_teacher", [False, True])
+def test_keep_is_rejects_verdict_with_each_setting_acting(train_anyway, filter_teacher):
+    zone = zpd.ZoneSettings(criterion=zpd.positive_regret, reject=True,
+                            train_when_all_rejected=train_anyway, filter_teacher=filter_teacher)
+    accept = jnp.array([False, True, False, True])
+    kept = zone.keep(jax.random.PRNGKey(0), accept)
+    assert bool(kept.trains)
+    assert set(np.asarray(kept.indices)[[0, 2]]) <= {1, 3}
+    np.testing.assert_array_equal(kept.indices[jnp.array([1, 3])], [1, 3])
+    np.testing.assert_array_equal(kept.teacher_mask, accept if filter_teacher else [True] * 4)
+    assert float(kept.rejection_rate) == pytest.approx(0.5)
+    nothing = zone.keep(jax.random.PRNGKey(0), jnp.zeros(4, bool))
+    assert bool(nothing.trains) == train_anyway
+    np.testing.assert_array_equal(nothing.indices, np.arange(4))
+
+
+def test_grad_combines_the_teachers_reward_only_where_it_is_on():
+    reward, norms = jnp.array([0.5, -1.0]), jnp.array([2.0, 3.0])
+    np.testing.assert_array_equal(zpd.ZoneSettings().teacher_reward(reward, None), reward)
+    np.testing.assert_allclose(zpd.ZoneSettings(grad_mode="multiply").teacher_reward(reward, norms),
+                               [1.0, -3.0])
+    with pytest.raises(ValueError, match="REJECT needs a difficulty criterion"):
+        zpd.ZoneSettings(reject=True)
+
+
 def test_teacher_reward_combinations():
     regret, g = jnp.array([0.0, 0.5]), jnp.array([2.0, 3.0])
     np.testing.assert_allclose(zpd.teacher_reward(regret, g, "add"), [2.0, 3.5])

@@ -4,11 +4,12 @@ its kind, ``zone.teachers.base``), its students and ``zone.zpd.ZoneSettings``.""
 
 from __future__ import annotations
 
-from typing import Any, Protocol
+from typing import Any, Protocol, runtime_checkable
 
 import jax
 
 
+@runtime_checkable
 class Loop(Protocol):
     """``init(key) -> state``: fresh students and teacher; the state is a pytree of arrays (it is
     checkpointed as is) with a ``protagonist`` property, the learner state held-out evaluation
