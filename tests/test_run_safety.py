@@ -292,6 +292,7 @@ def test_sigterm_checkpoints_and_the_printed_command_resumes(reference_run, tmp_
 def test_a_second_signal_stops_at_once():
     program = textwrap.dedent("""
         import os, signal, sys, time
+        from zone.run.guards import StopOnSignal
         with StopOnSignal(True) as stop:
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.2)

@@ -233,8 +233,8 @@ class TrainConfig:
             raise ValueError(inactive[0])
         if self.reject.criterion == "regret" and not self.has_antagonist:
             raise ValueError("--reject.criterion regret needs an antagonist (--algo paired or grad-only)")
-        if self.grad.signal == "update" and (self.algo not in ("paired", "grad-only")
-                                             or self.world != "maze" or not self.uses_grad):
+        if self.grad.signal == "update" and not (self.has_antagonist and self.loop == "on_policy"
+                                                 and self.uses_grad):
             raise ValueError("--grad.signal update applies to GRAD with PAIRED's teacher on the "
                              "maze (--algo paired --zone grad|reject+grad, or --algo grad-only)")
         if self.uses_reject and self.criterion is None:
@@ -248,7 +248,8 @@ class TrainConfig:
         if self.is_goal_world:
             return "goal_lists"
         if self.is_domain_world:
-            return "goal_rounds" if self.algo == "goalgan" else "off_policy_goals"
+            # PAIRED's pair of students learns off-policy; Goal GAN's one student in rounds.
+            return "off_policy_goals" if self.has_antagonist else "goal_rounds"
         return "on_policy"
 
     @property
@@ -264,7 +265,7 @@ class TrainConfig:
         if self.is_goal_world:
             return "success"
         if self.is_domain_world:
-            return "success" if self.algo == "goalgan" else self.domains.difficulty
+            return self.domains.difficulty if self.has_antagonist else "success"
         if self.reject.criterion != "auto":
             return self.reject.criterion
         return "regret" if self.has_antagonist else "success"

@@ -208,8 +208,9 @@ def _check_sizes(config) -> None:
             if config.num_levels % minibatches:
                 _fail(f"{learner}.minibatches", f"must divide --num-levels {config.num_levels} "
                                                 f"(minibatches split the levels)", minibatches)
-    if config.algo == "sfl":
-        _check_sfl(config)
+    algo_check = ALGO_CHECKS.get(config.algo)
+    if algo_check is not None:
+        algo_check(config)
     for name in config.eval.mazes:
         try:
             prefabs.get(name)
@@ -249,6 +250,10 @@ def _check_sfl(config) -> None:
         _fail("sfl.refresh_every", f"must be a multiple of --updates-per-chunk "
                                    f"{config.updates_per_chunk} (refreshes run between chunks)",
               sfl.refresh_every)
+
+
+# The checks a teacher's own settings need, by --algo.
+ALGO_CHECKS = {"sfl": _check_sfl}
 
 
 def at_least(name: str, value, low: int) -> None:
