@@ -5,7 +5,7 @@ From the top: the command line and the speed checks; the report; runs (configs, 
 run folders, sweeps); Algorithm 1's loops and held-out evaluation; teachers; learners (PPO,
 TRPO, SAC, rollouts); networks; worlds; ZONE's REJECT and GRAD, task scores and pytree
 helpers. A module may import its own package and any layer below. ``docs/architecture.md``
-(or the README's "Where things live") says what lives where."""
+says what lives where."""
 
 import ast
 from pathlib import Path

@@ -75,7 +75,7 @@ REFERENCE_PAIRED = [(argument, value, where, expected)
 # Arguments the reference has and zone leaves at the reference's value by construction (no
 # field): use_gae true (GAE always), normalize_returns / adv_normalize_returns / use_popart false
 # (no return normalisation), adv_clip_reward / clip_reward None (no reward clipping),
-# recurrent_arch lstm. Deliberate differences, each a row of the README's table:
+# recurrent_arch lstm. Deliberate differences, each a row of the table of differences (docs/results/differences.md):
 # num_env_steps 1e9 (a cap; the paper's curves end near 2.5e8 steps), test_num_episodes 10.
 PAPER_TOTAL_STEPS = 250_000_000
 

@@ -4,7 +4,7 @@ logs bitwise the same metrics beside seed 0 as beside seed 5.
 That is the property that matters for a study: a seed's numbers do not depend on which seeds
 share its program. The batched program does not round exactly as the single-seed one, so a seed
 trained alongside others is not bitwise the seed trained alone (``benchmarks/seeds_alongside.py``
-measures by how much, per loop; the README states it).
+measures by how much, per loop; docs/guides/seeds-sweeps-report.md states it).
 
 The default tier checks one variant of each kind of loop, the exhaustive tier (``-m slow``)
 every entry of the teacher table on every world (``variants.PAIRS``)."""

@@ -14,7 +14,7 @@ import numpy as np
 
 from zone.envs.goals import render as goal_figures
 from zone.report.figures import SMOOTHING, band_plot, figure_files, group_colours
-from zone.report.html import cell, img, improvement_cell, runs_table, score_table
+from zone.report.html import cell, counted, img, improvement_cell, runs_table, score_table
 from zone.report.runs import Group, base_of, three_points
 from zone.report.scores import iqm_ci, mean_ci, seed_scores
 from zone.report.tables import held_out_tables, html_table, training_tables, whole_run
@@ -67,9 +67,8 @@ def goal_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
     """The page's parts (HTML strings) for goal-world groups, and its comparison tables."""
     names = [g.name for g in groups]
     curves = _curves(groups, out)
-    parts = [f"<h1>zone report: goal worlds</h1><p>{len(groups)} variants, "
-             f"{sum(len(g.runs) for g in groups)} runs. Intervals are 95% percentile bootstrap "
-             f"intervals over seeds. Coverage is the mean success over the world's evaluation "
+    parts = [f"<h1>zone report: goal worlds</h1><p>{counted(groups)}. Intervals are 95% "
+             f"percentile bootstrap intervals over seeds. Coverage is the mean success over the world's evaluation "
              f"grid (every free cell split into 4x4 sub-cells, 2 episodes of 400 steps each).</p>",
              "<h2>Coverage and rejection rate over training (Figures 4 and 7)</h2>"
              + img(curves, "coverage")]

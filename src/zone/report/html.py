@@ -22,6 +22,13 @@ IMAGE_CHECK = ("<script>window.addEventListener('load',function(){var i=document
                "document.body.setAttribute('data-images-loaded',n);});</script>")
 
 
+def counted(groups: list[Group]) -> str:
+    """``3 variants, 15 runs`` (``1 variant, 1 run``)."""
+    variants, runs = len(groups), sum(len(g.runs) for g in groups)
+    return (f"{variants} variant{'s' if variants != 1 else ''}, "
+            f"{runs} run{'s' if runs != 1 else ''}")
+
+
 def data_uri(path: Path) -> str:
     kind = {"png": "image/png", "gif": "image/gif", "svg": "image/svg+xml"}[path.suffix[1:]]
     return f"data:{kind};base64," + base64.b64encode(path.read_bytes()).decode()

@@ -10,10 +10,14 @@ from pathlib import Path
 import numpy as np
 
 from zone.report.figures import SMOOTHING, WALL_BINS, band_plot, figure_files, group_colours
-from zone.report.html import cell, improvement_cell, img, runs_table, score_table
+from zone.report.html import cell, counted, improvement_cell, img, runs_table, score_table
 from zone.report.runs import Group, base_of, common_mazes, series, three_points
 from zone.report.scores import EARLY_SHARE, iqm_ci, mean_ci, score_matrix, seed_scores
 from zone.report.tables import early_share, held_out_tables, html_table, training_tables, whole_run
+
+# The ZONE diagnostics the paper plots (Figure 5b, 5c), each drawn where some run logs it.
+ZONE_DIAGNOSTICS = (("zone/rejection_rate", "share of tasks the criterion rejects (REJECT on or not)"),
+                    ("zone/grad_norm_mean", "per-task gradient norm (mean over tasks)"))
 
 def solve_key(maze: str) -> str:
     """The metric of the held-out solve rate on ``maze``."""
@@ -44,18 +48,17 @@ def maze_figures(groups: list[Group], out: Path) -> dict[str, Path]:
     fig.suptitle("Held-out solve rate (mean and 95% bootstrap interval over seeds)")
     figures["solve_rate"] = figure_files(fig, out, "solve_rate")
 
-    fig, axes = plt.subplots(1, 2, figsize=(10, 3.6), layout="constrained")
-    band_plot(axes[0], groups, "zone/rejection_rate", colours, SMOOTHING)
-    axes[0].set_title("share of tasks the criterion rejects (REJECT on or not)")
-    band_plot(axes[1], groups, "zone/grad_norm_mean", colours, SMOOTHING)
-    axes[1].set_title("per-task gradient norm (mean over tasks)")
-    for ax in axes:
-        if ax.lines:
+    diagnostics = [(key, title) for key, title in ZONE_DIAGNOSTICS if logged(groups, key)]
+    if diagnostics:
+        fig, axes = plt.subplots(1, len(diagnostics), figsize=(5 * len(diagnostics), 3.6),
+                                 squeeze=False, layout="constrained")
+        for ax, (key, title) in zip(axes[0], diagnostics):
+            band_plot(ax, groups, key, colours, SMOOTHING)
+            ax.set_title(title)
             ax.legend(fontsize=7)
-    fig.suptitle(f"ZONE diagnostics (running mean over {SMOOTHING} updates)")
-    figures["zone"] = figure_files(fig, out, "zone")
+        fig.suptitle(f"ZONE diagnostics (running mean over {SMOOTHING} updates)")
+        figures["zone"] = figure_files(fig, out, "zone")
 
-    fig, ax = plt.subplots(figsize=(5.5, 3.4), layout="constrained")
     early = {}
     for group in groups:
         values = []
@@ -65,19 +68,28 @@ def maze_figures(groups: list[Group], out: Path) -> dict[str, Path]:
         if values:
             early[group.name] = values
     if early:
+        fig, ax = plt.subplots(figsize=(5.5, 3.4), layout="constrained")
         # One set of bins over the values' own range, so that variants a few walls apart
         # still land in different bins; outlines, so that every variant stays visible.
         edges = np.histogram_bin_edges(np.concatenate(list(early.values())), bins=WALL_BINS)
         for name, values in early.items():
             ax.hist(values, bins=edges, histtype="step", linewidth=1.5, label=name,
                     color=colours[name])
-    ax.set_xlabel("wall fraction of the generated levels (batch mean per update)")
-    ax.set_ylabel("updates")
-    ax.set_title(f"Walls in the first {EARLY_SHARE:.0%} of training")
-    if ax.get_legend_handles_labels()[0]:  # runs without wall fractions draw no histogram
+        ax.set_xlabel("wall fraction of the generated levels (batch mean per update)")
+        ax.set_ylabel("updates")
+        ax.set_title(f"Walls in the first {EARLY_SHARE:.0%} of training")
         ax.legend(fontsize=7)
-    figures["walls"] = figure_files(fig, out, "walls")
+        figures["walls"] = figure_files(fig, out, "walls")
     return figures
+
+
+def logged(groups: list[Group], key: str) -> bool:
+    """Whether any run of the groups logged a finite ``key``."""
+    return any(series(run, key)[1].size for group in groups for run in group.runs)
+
+
+def _unmeasured(what: str) -> str:
+    return f"<p class='unmeasured'>Not measured in these runs: {html.escape(what)}.</p>"
 
 
 def maze_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
@@ -86,13 +98,19 @@ def maze_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
     names = [g.name for g in groups]
     mazes = common_mazes(groups)
     keys = [solve_key(m) for m in mazes]
-    parts = [f"<h1>zone report</h1><p>{len(groups)} variants, "
-             f"{sum(len(g.runs) for g in groups)} runs. Intervals are 95% percentile bootstrap "
+    parts = [f"<h1>zone report</h1><p>{counted(groups)}. Intervals are 95% percentile bootstrap "
              f"intervals over seeds; aggregates follow Agarwal et al. (2021) as the rliable "
              f"library computes them, written in <code>zone.report.stats</code> with numpy.</p>"]
     parts.append("<h2>Held-out solve rate over training (Figure 3)</h2>" + img(figures["solve_rate"], "solve rate"))
-    parts.append("<h2>Rejection rate and gradient norm (Figure 5b, 5c)</h2>" + img(figures["zone"], "zone diagnostics"))
-    parts.append("<h2>Wall fraction early in training (Figure 5a)</h2>" + img(figures["walls"], "walls", "60%"))
+    parts.append("<h2>Rejection rate and gradient norm (Figure 5b, 5c)</h2>" + (
+        img(figures["zone"], "zone diagnostics") if "zone" in figures else _unmeasured(
+            "no run logs a rejection rate (no difficulty criterion is evaluated where DR draws "
+            "a new level for every episode, as no level is played twice) or per-task gradient "
+            "norms (--grad.log-norms auto computes them for PAIRED and GRAD-only; on turns "
+            "them on)")))
+    parts.append("<h2>Wall fraction early in training (Figure 5a)</h2>" + (
+        img(figures["walls"], "walls", "60%") if "walls" in figures else _unmeasured(
+            "no run logs the generated levels' wall fraction")))
 
     def solve_rates(group, score):
         """The mean solve rate over seeds on each maze."""
@@ -118,8 +136,11 @@ def maze_page(groups: list[Group], out: Path) -> tuple[list[str], list]:
          whole_run),
         (f"wall fraction, mean over the first {EARLY_SHARE:.0%} of updates (Figure 5a)",
          "teacher/wall_fraction", early_share)])
-    parts.append("<h2>Every variant against every other</h2>"
-                 + "".join(html_table(t) for t in tables))
+    parts.append("<h2>Every variant against every other</h2>" + (
+        "".join(html_table(t) for t in tables) if len(groups) > 1 else
+        f"<p class='unmeasured'>One variant ({html.escape(names[0])}): nothing to compare it "
+        f"with. Report several variants together (a sweep folder, or several run folders) to "
+        f"compare them.</p>"))
 
     parts.append("<h2>Generated levels over training (Table 1)</h2>")
     for group in groups:

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from zone.envs import catalog
 from zone.run.files import CONFIG_NAME, METRICS_NAME, RUN_INFO_NAME
 
 # The config fields every page reads, and their types.
@@ -102,9 +103,7 @@ def read_rows(path: Path) -> list[dict]:
 
 def _known_worlds() -> set[str]:
     """The worlds a run can train in: the maze, the goal worlds and the goal domains."""
-    from zone.envs.catalog import WORLDS
-
-    return set(WORLDS)
+    return set(catalog.WORLDS)
 
 
 def config_problem(config) -> str | None:
@@ -120,7 +119,7 @@ def config_problem(config) -> str | None:
         return f"{CONFIG_NAME} names an unknown world {world!r}"
     evaluation = config.get("eval")
     mazes = evaluation.get("mazes") if isinstance(evaluation, dict) else None
-    if world == "maze" and not (isinstance(mazes, list) and all(isinstance(m, str) for m in mazes)):
+    if world in catalog.MAZE and not (isinstance(mazes, list) and all(isinstance(m, str) for m in mazes)):
         return f"{CONFIG_NAME} lists no evaluation mazes (eval.mazes)"
     return None
 
@@ -220,4 +219,5 @@ def three_points(group: Group, pattern: str) -> list[Path]:
 
 
 def is_goal_run(group: Group) -> bool:
-    return group.runs[0].config.get("world", "maze") != "maze"
+    """Whether the group's runs reach for goals (not the maze's family)."""
+    return group.runs[0].config.get("world", "maze") not in catalog.MAZE

@@ -219,7 +219,9 @@ class TrainConfig:
     def __post_init__(self):
         validate.check(self)
         worlds = teacher_entry(self.algo).worlds
-        if self.world not in worlds:
+        # A maze teacher proposes levels for every world of the maze's family.
+        in_family = "maze" in worlds and self.world in catalog.MAZE
+        if self.world not in worlds and not in_family:
             named = ", ".join(worlds[:-1]) + (" or " if len(worlds) > 1 else "") + worlds[-1]
             raise ValueError(f"--algo {self.algo} runs on --world {named}, "
                              f"not {self.world}")

@@ -30,10 +30,15 @@ def zone_settings(config: TrainConfig) -> zpd.ZoneSettings:
 
 
 def maze_world(config: TrainConfig, max_steps: int | None = None):
-    """The maze of a maze config (``zone.envs.maze.Maze``), with its episode limit unless
-    ``max_steps``."""
+    """The world of a config of the maze's family, with its episode limit unless
+    ``max_steps``: the maze (``zone.envs.maze.Maze``), or a world of one's own registered in
+    ``zone.envs.catalog``."""
+    from zone.envs import catalog
     from zone.envs.maze.env import Maze
-    return Maze(max_steps=max_steps or config.maze.max_steps, view_size=config.maze.view_size)
+    max_steps = max_steps or config.maze.max_steps
+    if config.world in catalog.MAZE_BUILDERS:
+        return catalog.MAZE_BUILDERS[config.world](config, max_steps)
+    return Maze(max_steps=max_steps, view_size=config.maze.view_size)
 
 
 def goal_world(config: TrainConfig, max_steps: int | None = None):

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from zone.evaluate import episode_states
-from zone.run.factory import goal_world, maze_world
+from zone.run.factory import goal_world
 from zone.run.files import write_atomic
 
 GIF_STREAM = 2          # the final pictures' random stream, beside the evaluation's
@@ -70,8 +70,9 @@ def round_rows(snapshots, first: int) -> list[dict]:
 
 def maze_gifs(run, loop, protagonist) -> list[Path]:
     """A GIF of the student playing one episode on each evaluation maze
-    (``images/final_<maze>.gif``)."""
+    (``images/final_<maze>.gif``), under the maze's rules as the held-out evaluation plays it."""
     from zone.envs.maze import prefabs
+    from zone.envs.maze.env import Maze
     from zone.envs.maze.render import gif_bytes, render_state
 
     config, paths = run.config, []
@@ -80,7 +81,8 @@ def maze_gifs(run, loop, protagonist) -> list[Path]:
         level_key, play_key = jax.random.split(jax.random.fold_in(_final_key(config), j))
         level = jax.jit(family.sample)(level_key)
         states = episode_states(play_key, protagonist.params, protagonist.apply_fn,
-                                loop.net.initial_carry(1), maze_world(config, family.max_steps),
+                                loop.net.initial_carry(1),
+                                Maze(max_steps=family.max_steps, view_size=config.maze.view_size),
                                 level, config.eval.greedy)
         path = run.run_dir / "images" / f"final_{name}.gif"
         write_atomic(path, gif_bytes([render_state(jax.device_get(s)) for s in states]))

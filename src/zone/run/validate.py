@@ -17,6 +17,8 @@ from dataclasses import dataclass
 from fnmatch import fnmatchcase
 from typing import Any, Literal, Union
 
+from zone.envs import catalog
+
 
 @dataclass(frozen=True)
 class Range:
@@ -193,7 +195,7 @@ def _check_sizes(config) -> None:
     if maze.view_size % 2 == 0:
         _fail("maze.view_size", "must be odd (the agent sees as far left as right)",
               maze.view_size)
-    if config.world == "maze":
+    if config.world in catalog.MAZE:
         # The teacher in use: PAIRED's (and GRAD-only's) adversary, or DR's random walls (which
         # the replay teachers draw their new levels with).
         teacher = "paired" if config.has_antagonist else "dr"

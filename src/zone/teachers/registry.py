@@ -3,12 +3,21 @@ learns from a reward (so GRAD can pay it), whether it brings PAIRED's antagonist
 variants apply to it, and which algorithm the report compares its variants with.
 
 A new teacher is its module plus one entry here; the config's validation, the run factory
-(``zone.run.train.build_curriculum``) and the report read this table and nothing else.
+(``zone.run.factory``) and the report read this table and nothing else. A teacher of your own
+needs no edit of zone: its module calls ``register(name, TeacherEntry(...))``, and the
+environment variable ``ZONE_PLUGINS`` (module names or ``.py`` files, comma-separated) names the
+modules zone imports when this table is first read, so that ``--algo name`` exists on the
+command line, in sweeps and in the report (``docs/guides/own-teacher.md``).
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
+import os
+import sys
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Callable, Optional
 
 from zone.envs import catalog
@@ -115,6 +124,39 @@ TEACHERS: dict[str, TeacherEntry] = {
     "accel": TeacherEntry(build=_accel, learns=True, antagonist=False, zones=ZONES, base="accel"),
     "sfl": TeacherEntry(build=_sfl, learns=True, antagonist=False, zones=ZONES, base="sfl"),
 }
+PLUGINS_VARIABLE = "ZONE_PLUGINS"
+
+
+def register(name: str, teacher: TeacherEntry) -> None:
+    """Adds a teacher to the table under ``--algo name`` (from a module ``ZONE_PLUGINS`` names,
+    so that it is in the table before the config reads it). A name already taken stops."""
+    if name in TEACHERS:
+        raise ValueError(f"--algo {name} is already a teacher; choose another name")
+    if not set(teacher.zones) <= set(ZONES) or "none" not in teacher.zones:
+        raise ValueError(f"teacher {name!r}: zones must include 'none' and be among "
+                         f"{', '.join(ZONES)}, got {teacher.zones}")
+    TEACHERS[name] = teacher
+
+
+def _load_plugins(names: str) -> None:
+    """Imports each module of ``ZONE_PLUGINS``: a module name, or the path of a ``.py`` file."""
+    for name in filter(None, (n.strip() for n in names.split(","))):
+        try:
+            if name.endswith(".py"):
+                path = Path(name).resolve()
+                spec = importlib.util.spec_from_file_location(f"zone_plugin_{path.stem}", path)
+                if spec is None or not path.is_file():
+                    raise FileNotFoundError(f"no such file {path}")
+                module = importlib.util.module_from_spec(spec)
+                sys.modules[spec.name] = module
+                spec.loader.exec_module(module)
+            else:
+                importlib.import_module(name)
+        except (ImportError, OSError) as err:
+            raise ImportError(f"{PLUGINS_VARIABLE}: cannot import {name!r}: {err}") from None
+
+
+_load_plugins(os.environ.get(PLUGINS_VARIABLE, ""))
 ALGOS = tuple(TEACHERS)
 
 
