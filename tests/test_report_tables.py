@@ -107,3 +107,22 @@ def test_the_maze_report_compares_every_variant_and_writes_tables_md(tmp_path):
     assert re.search(r"\| paired\+reject \| 0\.550 \[0\.550, 0\.550\] \| 3 \|", tables)
     # The page shows the same tables.
     assert "Every variant against every other" in page and "0.550 [0.550, 0.550]" in page
+
+
+def test_a_single_dr_run_says_what_it_did_not_measure_instead_of_drawing_empty_axes(tmp_path):
+    # DR with a new level per episode logs no rejection rate and no gradient norms: the
+    # quick start's report. Its Figure 5b/5c section says so in one line, and with one variant
+    # there is nothing to compare.
+    rows = [{k: v for k, v in row.items() if not k.startswith("zone/")}
+            for row in maze_rows([0.1, 0.3, 0.4, 0.6], rejection=0.0, walls=0.2)]
+    write_run(tmp_path / "runs" / "dr", config("dr", "none", 0), rows)
+    page = build_report([tmp_path / "runs"], tmp_path / "out").read_text()
+    zone_section = page.split("Rejection rate and gradient norm (Figure 5b, 5c)</h2>")[1].split("<h2>")[0]
+    assert "Not measured in these runs: no run logs a rejection rate" in zone_section
+    assert "<img" not in zone_section
+    assert not (tmp_path / "out" / "figures" / "zone.png").exists()
+    compare = page.split("Every variant against every other</h2>")[1].split("<h2>")[0]
+    assert "One variant (dr): nothing to compare it with" in compare and "<table" not in compare
+    assert "1 variant, 1 run." in page
+    # The walls were logged: their histogram is drawn.
+    assert (tmp_path / "out" / "figures" / "walls.png").exists()

@@ -16,8 +16,14 @@ from typing import Annotated, Literal, Optional
 import tyro
 
 from zone import enable_compilation_cache
-from zone.run.config import TrainConfig
-from zone.run.validate import at_least
+
+try:
+    from zone.run.config import TrainConfig
+except ImportError as err:   # a module ZONE_PLUGINS names that cannot be imported: one line
+    if not str(err).startswith("ZONE_PLUGINS:"):
+        raise
+    sys.exit(f"zone: {err}")
+from zone.run.validate import at_least  # noqa: E402
 
 USAGE = """usage: zone {train,eval,levels,sweep,report,bench} [--help] ...
 
