@@ -107,6 +107,7 @@ def train_flags() -> str:
             with contextlib.suppress(LookupError):
                 allowed = rule_for(path).describe()
         ours, theirs = _value(paper, path), _value(cpu, path)
+        doc = doc.replace("|", "\\|")   # a bar in the help text is not a column
         rows.append(f"| `{flag(path)}` | {_type_name(kind)} | `{ours}` | "
                     f"{'' if theirs == ours else f'`{theirs}`'} | {allowed} | {doc} |")
     return "\n".join(rows)
