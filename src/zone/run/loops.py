@@ -16,6 +16,7 @@ from typing import Callable, NamedTuple, Optional
 
 import numpy as np
 
+from zone.curricula.base import Loop
 from zone.run import factory, pictures
 from zone.run.config import TrainConfig
 
@@ -79,7 +80,7 @@ def _domain_evaluation(key, config: TrainConfig, loop, protagonist, episodes=Non
                                      loop.env, episodes, greedy), episodes, greedy)
 
 
-def _rounds_steps(config: TrainConfig) -> int:
+def _rounds_steps(config: TrainConfig, loop=None) -> int:
     # A goal domain's round is planned at K goals x the horizon; rounds that end early take
     # fewer steps, and the logs count those taken.
     return config.num_levels * factory.domain_world(config).max_steps
@@ -89,8 +90,9 @@ def _rounds_steps(config: TrainConfig) -> int:
 class LoopKind:
     """How the run layer handles one kind of loop.
 
-    build: config -> the loop. planned_steps: config -> the student steps an update is planned
-    at (``total_steps`` is divided by it). evaluate: ``(key, config, loop, protagonist,
+    build: config -> the loop. planned_steps: (config, the loop or None) -> the student steps an
+    update is planned at (``total_steps`` is divided by it; a loop already built is read, not
+    built again). evaluate: ``(key, config, loop, protagonist,
     episodes=None, greedy=None) -> HeldOut``, None meaning the config's. draw_tasks: ``(seed
     run, tasks, update)``, a picture of an update's tasks. final_pictures: ``(seed run, loop,
     protagonist) -> paths``. task_rows: ``(tasks of a chunk, first update) -> goals.jsonl
@@ -98,7 +100,7 @@ class LoopKind:
     """
 
     build: Callable
-    planned_steps: Callable[[TrainConfig], int]
+    planned_steps: Callable[[TrainConfig, Optional[Loop]], int]
     evaluate: Callable[..., HeldOut]
     draw_tasks: Callable
     final_pictures: Callable
@@ -108,12 +110,13 @@ class LoopKind:
 LOOPS: dict[str, LoopKind] = {
     "on_policy": LoopKind(
         build=factory.build_on_policy,
-        planned_steps=lambda config: config.num_levels * config.ppo.num_steps,
+        planned_steps=lambda config, loop: config.num_levels * config.ppo.num_steps,
         evaluate=_maze_evaluation, draw_tasks=pictures.maze_levels,
         final_pictures=pictures.maze_gifs),
     "goal_lists": LoopKind(
         build=factory.build_goal_lists,
-        planned_steps=lambda config: factory.build_goal_lists(config).steps_per_update,
+        planned_steps=lambda config, loop: (
+            loop or factory.build_goal_lists(config)).steps_per_update,
         evaluate=_coverage_evaluation, draw_tasks=pictures.goal_map,
         final_pictures=pictures.goal_trajectories),
     "off_policy_goals": LoopKind(
@@ -138,9 +141,9 @@ def build_curriculum(config: TrainConfig):
     return kind(config).build(config)
 
 
-def updates_for(config: TrainConfig) -> int:
+def updates_for(config: TrainConfig, loop: Optional[Loop] = None) -> int:
     """The number of updates a run of ``config`` trains: ``rounds``, or total_steps rounded up
-    to updates."""
+    to updates; ``loop``, the config's loop where it is already built."""
     if config.rounds is not None:
         return config.rounds
-    return math.ceil(config.total_steps / kind(config).planned_steps(config))
+    return math.ceil(config.total_steps / kind(config).planned_steps(config, loop))

@@ -71,7 +71,7 @@ class Trainer:
             self.runs = [SeedRun(config, run_dir)]
         self.kind = kind(config)
         self.curriculum = self.kind.build(config)
-        self.num_updates = updates_for(config)
+        self.num_updates = updates_for(config, self.curriculum)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
         self._compiled: dict[int | str, object] = {}
         self._locks = [FolderLock(run.run_dir, "zone train") for run in self.runs]

@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import optax
 from flax import struct
 
+from zone import zpd
 from zone.nets.mlp import MLP
 from zone.teachers.goal_buffer import GoalBuffer, buffer_add, buffer_init, buffer_sample
 
@@ -382,7 +383,7 @@ def labels_from_rates(success_rate: jax.Array, low: float = RATES_LOW, high: flo
     """The ants' rule (label_states over extra rollouts): good when low < rate < high, strictly.
     success_rate (N,); valid (N,) passes through (all goals when None)."""
     valid = jnp.ones(success_rate.shape, bool) if valid is None else valid
-    return valid & (success_rate > low) & (success_rate < high), valid
+    return valid & zpd.strictly_inside(success_rate, low, high), valid
 
 
 def labelled_share(labels: jax.Array, valid: jax.Array) -> jax.Array:
