@@ -28,3 +28,24 @@ def release_compiled_programs():
     yield
     jax.clear_caches()
     gc.collect()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_collection_modifyitems(config, items):
+    """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
+    file that names no test: a renamed test must not fall out of both tiers' bookkeeping."""
+    from tiers import MOVED
+    files, matched = set(), set()
+    for item in items:
+        nodeid = item.nodeid.removeprefix("tests/")
+        files.add(nodeid.split("::", 1)[0])
+        base = nodeid.split("[", 1)[0]
+        for key in (nodeid, base):
+            if key in MOVED:
+                item.add_marker(pytest.mark.slow)
+                matched.add(key)
+    whole_files = not config.getoption("keyword") and all("::" not in a for a in config.args)
+    stale = [key for key in MOVED
+             if whole_files and key.split("::", 1)[0] in files and key not in matched]
+    if stale:
+        raise pytest.UsageError(f"tests/tiers.py names tests that do not exist: {stale}")

@@ -19,6 +19,10 @@ FIELDS = list(validate.fields(TrainConfig))
 # mistake; every value reaches the same check (``TrainConfig.__post_init__``), and the
 # sweep-spec test below takes all of them.
 CLI_VALUES_PER_KIND = 1
+# The default tier parses the command line for the first field of each type (each type's parser
+# and check once); the exhaustive tier for every field. Every field's every value is refused in
+# the default tier through the sweep spec's test, which reaches the same check without tyro.
+FIRST_OF_EACH_TYPE = {next(p for p, k in FIELDS if repr(k) == repr(kind)) for _, kind in FIELDS}
 
 
 def base_type(kind):
@@ -98,7 +102,9 @@ def assert_refused_in_one_line(capsys, path, kind, value, args):
             path.split(".")[-1].replace("_", "-") in lines[0], (path, value, lines[0])
 
 
-@pytest.mark.parametrize("path,kind", FIELDS, ids=[p for p, _ in FIELDS])
+@pytest.mark.parametrize("path,kind", [
+    pytest.param(p, k, id=p, marks=() if p in FIRST_OF_EACH_TYPE else pytest.mark.slow)
+    for p, k in FIELDS])
 def test_every_bad_value_of_each_field_on_the_command_line(path, kind, capsys, no_training):
     """Each field with a bad value of each kind: out of range (its lower bound's, or its upper
     bound's where it has no lower; the sweep-spec test below takes every one), of the wrong

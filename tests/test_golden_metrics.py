@@ -1,14 +1,13 @@
 """The same numbers: a tiny run of each variant logs exactly the metrics in its golden file
 (``tests/golden/``, recorded by ``tests/golden.py`` on the code before the package's layout
-changed), every value equal, timing fields aside. One variant of each kind of loop runs in the
-default tier, every golden variant in the exhaustive tier (``-m slow``)."""
+changed), every value equal, timing fields aside. A maze variant and a goal-list variant run in
+the default tier, every golden variant in the exhaustive tier (``-m slow``)."""
 
 import pytest
 
 from golden import GOLDEN_VARIANTS, differences, golden_path, read_golden, run_rows
 
-DEFAULT_TIER = {"paired-maze-reject+grad", "goalgan-point-umaze-reject",
-                "paired-point-mass-none", "goalgan-point-mass-none"}
+DEFAULT_TIER = {"paired-maze-reject+grad", "goalgan-point-umaze-reject"}
 
 
 def test_every_golden_variant_has_its_file():
