@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from zone.learners.ppo import ADVANTAGE_EPS, PPOConfig, gae, make_batch
+from zone.learners.ppo import ADVANTAGE_EPS, PPOConfig, gae, learning_rate, make_batch, make_optimizer
 
 # Two envs, four steps, gamma 0.9, lambda 0.8. Env 0 is cut by the time limit at t=1 and its
 # next episode is still running when the rollout ends at t=3. Env 1 reaches the goal at t=2
@@ -119,3 +119,44 @@ def test_advantages_are_normalised_as_the_reference_does():
     expected = (raw - raw.mean()) / (raw.std(ddof=1) + ADVANTAGE_EPS)
     np.testing.assert_allclose(batch.advantages, expected, rtol=1e-5, atol=1e-6)
     assert ADVANTAGE_EPS == 1e-5
+
+
+def test_the_linear_schedule_is_jaxueds_over_gradient_steps_applied():
+    # JaxUED's linear_schedule: lr * (1 - (count // (minibatches * epochs)) / num_updates).
+    # Two epochs of three minibatches are six steps an update; four updates: 1, .75, .5, .25, 0.
+    config = PPOConfig(learning_rate=2.0, epochs=2, minibatches=3, lr_schedule="linear",
+                       anneal_updates=4)
+    rate = learning_rate(config)
+    assert [float(rate(k)) for k in (0, 5, 6, 11, 12, 18, 23, 24)] == \
+        [2.0, 2.0, 1.5, 1.5, 1.0, 0.5, 0.5, 0.0]
+    assert learning_rate(PPOConfig(learning_rate=2.0)) == 2.0
+    with pytest.raises(ValueError, match="anneal_updates"):
+        learning_rate(PPOConfig(lr_schedule="linear"))
+
+
+@pytest.mark.parametrize("schedule, moves_after_the_first_update", [("constant", True),
+                                                                   ("linear", False)])
+def test_the_optimiser_follows_the_schedule(schedule, moves_after_the_first_update):
+    # Annealed over one update of one step, the second step's learning rate is 0.
+    config = PPOConfig(epochs=1, minibatches=1, lr_schedule=schedule, anneal_updates=1)
+    tx = make_optimizer(config)
+    params = {"w": jnp.ones(3)}
+    state = tx.init(params)
+    grads = {"w": jnp.array([0.1, -0.2, 0.3])}
+    moved = []
+    for _ in range(2):
+        updates, state = tx.update(grads, state, params)
+        moved.append(bool(jnp.any(updates["w"] != 0)))
+    assert moved == [True, moves_after_the_first_update]
+
+
+def test_a_run_anneals_over_its_own_update_count():
+    from zone.run.config import preset, replace_nested
+    from zone.run.loops import updates_for, with_schedule_lengths
+    config = replace_nested(preset("cpu", "paired"), {"ppo": {"lr_schedule": "linear"},
+                                                      "paired": {"ppo": {"lr_schedule": "linear"}}})
+    built = with_schedule_lengths(config)
+    assert built.ppo.anneal_updates == built.paired.ppo.anneal_updates == updates_for(config)
+    named = replace_nested(config, {"ppo": {"anneal_updates": 7}})
+    assert with_schedule_lengths(named).ppo.anneal_updates == 7
+    assert with_schedule_lengths(preset("cpu", "paired")) == preset("cpu", "paired")

@@ -29,7 +29,7 @@ split the environments.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Literal
 
 import jax
 import jax.numpy as jnp
@@ -66,12 +66,34 @@ class PPOConfig:
     bootstrap_rollout_end: bool = False
     """bootstrap an episode still running at the rollout's last step from the critic (off: it
     ends there with value 0, as ucl-dark/paired forces done at the last step)"""
+    lr_schedule: Literal["constant", "linear"] = "constant"
+    """the learning rate over the run: constant (ucl-dark/paired), or linear, JaxUED's
+    linear_schedule: lr * (1 - floor(k / (epochs * minibatches)) / anneal_updates) at the k-th
+    gradient step applied, so an update that trains nothing (Robust PLR's new levels) does not
+    advance it"""
+    anneal_updates: int = 0
+    """the updates a linear schedule anneals over (0: the run's own count, set when the run is
+    built)"""
+
+
+def learning_rate(config: PPOConfig) -> float | optax.Schedule:
+    """The learning rate ``config`` asks for: a float, or a function of the count of gradient
+    steps applied (``lr_schedule``)."""
+    if config.lr_schedule == "constant":
+        return config.learning_rate
+    if config.anneal_updates < 1:
+        raise ValueError("ppo.lr_schedule 'linear' needs ppo.anneal_updates, the run's update count")
+    steps_per_update = config.epochs * config.minibatches
+
+    def linear(count):
+        return config.learning_rate * (1.0 - (count // steps_per_update) / config.anneal_updates)
+    return linear
 
 
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
     return optax.chain(
         optax.clip_by_global_norm(config.max_grad_norm),
-        optax.adam(config.learning_rate, eps=config.adam_eps),
+        optax.adam(learning_rate(config), eps=config.adam_eps),
     )
 
 

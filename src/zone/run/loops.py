@@ -18,7 +18,7 @@ import numpy as np
 
 from zone.curricula.base import Loop
 from zone.run import factory, pictures
-from zone.run.config import TrainConfig
+from zone.run.config import TrainConfig, replace_nested
 
 EVAL_STREAM = 1   # the held-out evaluation's random stream
 
@@ -138,7 +138,35 @@ def kind(config: TrainConfig) -> LoopKind:
 def build_curriculum(config: TrainConfig):
     """The loop a config describes: its world, teacher, students and ZONE techniques bound into
     one of ``zone.curricula``'s loops."""
-    return kind(config).build(config)
+    return kind(config).build(with_schedule_lengths(config))
+
+
+# The PPO learners a config holds, by field path: the students' and PAIRED's teacher's.
+PPO_FIELDS = ("ppo", "paired.ppo")
+
+
+def with_schedule_lengths(config: TrainConfig) -> TrainConfig:
+    """``config`` with each linear learning-rate schedule that names no length annealed over the
+    run's update count, as JaxUED's linear_schedule anneals over its num_updates."""
+    unset = [path for path in PPO_FIELDS if _nested(config, path).lr_schedule == "linear"
+             and _nested(config, path).anneal_updates == 0]
+    if not unset:
+        return config
+    updates = updates_for(config)
+    changes: dict = {}
+    for path in unset:
+        *parents, leaf = path.split(".")
+        where = changes
+        for part in parents:
+            where = where.setdefault(part, {})
+        where[leaf] = {"anneal_updates": updates}
+    return replace_nested(config, changes)
+
+
+def _nested(config, path: str):
+    for part in path.split("."):
+        config = getattr(config, part)
+    return config
 
 
 def updates_for(config: TrainConfig, loop: Optional[Loop] = None) -> int:

@@ -78,7 +78,7 @@ RULES: tuple[tuple[str, Range], ...] = (
     ("*cg_damping", NON_NEGATIVE), ("*goal_noise", NON_NEGATIVE), ("*buffer_distance", NON_NEGATIVE),
     ("*rmsprop_initial_scale", NON_NEGATIVE),
     ("*pretrain_states", NON_NEGATIVE), ("*on_policy_states", NON_NEGATIVE),
-    ("*num_seed_steps", NON_NEGATIVE), ("*old_goals", NON_NEGATIVE), ("*num_old_goals", NON_NEGATIVE),
+    ("*num_seed_steps", NON_NEGATIVE), ("*anneal_updates", NON_NEGATIVE), ("*old_goals", NON_NEGATIVE), ("*num_old_goals", NON_NEGATIVE),
     ("*_target", FINITE), ("*target_entropy", FINITE), ("*log_std_*", FINITE), ("*bias_init", FINITE),
     ("*clip_eps", POSITIVE),
     ("plr.replay_prob", PROBABILITY), ("plr.min_fill", PROBABILITY),
