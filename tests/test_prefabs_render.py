@@ -349,3 +349,45 @@ def test_level_grid(name):
                       tuple(int(v) for v in level.agent_pos), tile=tile)
     # The two unused slots of the last row are background.
     assert (canvas[2 * (h + gap):, 2 * (w + gap):] == 255).all()
+
+
+# -- JaxUED's evaluation protocol ---------------------------------------------------------------
+
+# JaxUED's maze scripts evaluate on these prefabs (examples/maze_plr.py's --eval_levels).
+JAXUED_EVAL_MAZES = ("SixteenRooms", "SixteenRooms2", "Labyrinth", "LabyrinthFlipped", "Labyrinth2",
+                     "StandardMaze", "StandardMaze2", "StandardMaze3")
+
+
+@pytest.mark.parametrize("name", JAXUED_EVAL_MAZES)
+def test_the_fixed_direction_protocol_is_jaxueds_prefab(name):
+    level_module = pytest.importorskip("jaxued.environments.maze.level")
+    theirs = level_module.Level.from_str(level_module.prefabs[name])
+    family = prefabs.held_out(name, "maze")
+    for seed in range(3):
+        ours = family.sample(jax.random.PRNGKey(seed))
+        np.testing.assert_array_equal(np.asarray(ours.wall_map), np.asarray(theirs.wall_map))
+        np.testing.assert_array_equal(np.asarray(ours.goal_pos), np.asarray(theirs.goal_pos))
+        np.testing.assert_array_equal(np.asarray(ours.agent_pos), np.asarray(theirs.agent_pos))
+        assert int(ours.agent_dir) == int(theirs.agent_dir)
+
+
+def test_the_protocols_limit_and_directions():
+    assert prefabs.held_out("Labyrinth").max_steps == 450
+    assert prefabs.held_out("Labyrinth", "maze", 250).max_steps == 250
+    drawn = {int(prefabs.held_out("Labyrinth").sample(jax.random.PRNGKey(s)).agent_dir)
+             for s in range(20)}
+    assert drawn == {0, 1, 2, 3}   # random by default, as the PAIRED line evaluates
+    with pytest.raises(ValueError, match="records no start direction; those that do: .*Labyrinth"):
+        prefabs.held_out("FourRooms", "maze")
+    with pytest.raises(ValueError, match="start direction 'up'"):
+        prefabs.held_out("Labyrinth", "up")
+
+
+def test_a_maze_without_a_direction_under_the_fixed_protocol_is_refused_in_one_line():
+    from zone.run import validate
+    from zone.run.config import preset, replace_nested
+    with pytest.raises(validate.ConfigValueError) as refused:
+        replace_nested(preset("cpu"), {"eval": {"start_direction": "maze",
+                                                "mazes": ("Labyrinth", "MiniMaze")}})
+    message = str(refused.value)
+    assert "\n" not in message and "--eval.start-direction" in message and "MiniMaze" in message

@@ -54,20 +54,23 @@ def run_episodes(key, params, tasks, initial_carry, *, apply_fn: Callable, world
     return returns, solved, lengths
 
 
-@functools.partial(jax.jit, static_argnames=("family_name", "n"))
-def sample_levels(key, family_name: str, n: int):
-    return jax.vmap(prefabs.get(family_name).sample)(jax.random.split(key, n))
+@functools.partial(jax.jit, static_argnames=("family_name", "n", "start_direction"))
+def sample_levels(key, family_name: str, n: int, start_direction: str = "random"):
+    family = prefabs.held_out(family_name, start_direction)
+    return jax.vmap(family.sample)(jax.random.split(key, n))
 
 
 def evaluate(key, params, apply_fn: Callable, initial_carry: Callable, view_size: int,
-             mazes: tuple[str, ...], episodes: int, greedy: bool = False) -> dict[str, float]:
-    """``eval/<maze>/solve_rate`` and ``eval/<maze>/return`` for each named maze family;
+             mazes: tuple[str, ...], episodes: int, greedy: bool = False,
+             start_direction: str = "random", max_steps: int | None = None) -> dict[str, float]:
+    """``eval/<maze>/solve_rate`` and ``eval/<maze>/return`` for each named maze family, under
+    the protocol ``start_direction`` and ``max_steps`` name (``prefabs.held_out``);
     ``initial_carry(n)`` is the policy's starting state for n environments."""
     results = {}
     for i, name in enumerate(mazes):
-        family = prefabs.get(name)
+        family = prefabs.held_out(name, start_direction, max_steps)
         level_key, play_key = jax.random.split(jax.random.fold_in(key, i))
-        levels = sample_levels(level_key, name, episodes)
+        levels = sample_levels(level_key, name, episodes, start_direction)
         returns, solved, _ = run_episodes(play_key, params, levels, initial_carry(episodes),
                                        apply_fn=apply_fn, greedy=greedy,
                                        world=Maze(max_steps=family.max_steps, view_size=view_size))

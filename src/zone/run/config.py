@@ -63,6 +63,12 @@ class EvalConfig:
     """updates between evaluations (the reference's test_interval)"""
     greedy: bool = False
     """argmax actions (the reference samples, as zone does by default)"""
+    start_direction: Literal["random", "maze"] = "random"
+    """the maze's start direction on the held-out mazes: drawn at random (the PAIRED line's
+    protocol), or the one the maze records (JaxUED's prefabs: east, LabyrinthFlipped west)"""
+    max_steps: Optional[int] = None
+    """the held-out mazes' episode limit (None: each maze's own, 2 * side**2 as the PAIRED line
+    sets it; JaxUED evaluates at its training limit, 250)"""
 
 
 @dataclass(frozen=True)

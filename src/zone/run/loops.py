@@ -41,7 +41,8 @@ def _maze_evaluation(key, config: TrainConfig, loop, protagonist, episodes=None,
     episodes = episodes or config.eval.episodes
     greedy = config.eval.greedy if greedy is None else greedy
     return HeldOut(evaluate(key, protagonist.params, protagonist.apply_fn, loop.net.initial_carry,
-                            config.maze.view_size, tuple(config.eval.mazes), episodes, greedy),
+                            config.maze.view_size, tuple(config.eval.mazes), episodes, greedy,
+                            config.eval.start_direction, config.eval.max_steps),
                    episodes, greedy)
 
 

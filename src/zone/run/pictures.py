@@ -77,7 +77,7 @@ def maze_gifs(run, loop, protagonist) -> list[Path]:
 
     config, paths = run.config, []
     for j, name in enumerate(config.eval.mazes):
-        family = prefabs.get(name)
+        family = prefabs.held_out(name, config.eval.start_direction, config.eval.max_steps)
         level_key, play_key = jax.random.split(jax.random.fold_in(_final_key(config), j))
         level = jax.jit(family.sample)(level_key)
         states = episode_states(play_key, protagonist.params, protagonist.apply_fn,

@@ -87,7 +87,7 @@ RULES: tuple[tuple[str, Range], ...] = (
     # Sizes, counts, lengths and intervals: at least one.
     *((pattern, COUNT) for pattern in (
         "total_steps", "num_levels", "rounds", "updates_per_chunk", "checkpoint_every",
-        "images_every", "maze.max_steps", "eval.episodes", "eval.every",
+        "images_every", "maze.max_steps", "eval.episodes", "eval.every", "eval.max_steps",
         "*conv_filters", "*direction_embedding", "*lstm_size", "*head_size", "*time_embedding",
         "*noise_dim", "*hidden", "*num_steps", "*epochs", "*minibatches", "*batch_steps",
         "*batch_size", "*horizon", "*student_iterations", "*_episodes", "*gan_iterations",
@@ -218,6 +218,10 @@ def _check_sizes(config) -> None:
             prefabs.get(name)
         except ValueError as err:
             raise ConfigValueError(f"{flag('eval.mazes')}: {err}") from None
+        try:
+            prefabs.held_out(name, config.eval.start_direction)
+        except ValueError as err:
+            raise ConfigValueError(f"{flag('eval.start_direction')} maze: {err}") from None
     ordered = (("reject.success_min", "reject.success_max"), ("reject.return_min",
                                                               "reject.return_max"),
                ("sac.log_std_min", "sac.log_std_max"),

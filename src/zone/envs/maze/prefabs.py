@@ -7,6 +7,7 @@ layout each time. The fixed mazes are read from the packaged ``transfer_mazes.js
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import re
@@ -45,7 +46,12 @@ class LevelFamily:
     sample: Callable[[jax.Array], Level]
 
 
-def _fixed_maze(entry: dict) -> LevelFamily:
+# The directions a maze's ``facing`` names, in the rules' order (0 east, 1 south, 2 west, 3 north).
+FACING = {"east": 0, "south": 1, "west": 2, "north": 3}
+START_DIRECTIONS = ("random", "maze")
+
+
+def _fixed_maze(entry: dict, facing: bool = False) -> LevelFamily:
     walls = np.array([[c == "#" for c in row] for row in entry["interior"]], dtype=bool)
     start = np.asarray(entry["start"]) - 1
     if "goal" in entry:
@@ -55,10 +61,13 @@ def _fixed_maze(entry: dict) -> LevelFamily:
         goals = np.array([(x, y) for y in choices["y"] for x in choices["x"]]) - 1
     walls_j, goals_j, start_j = jnp.asarray(walls), jnp.asarray(goals, jnp.int32), jnp.asarray(start, jnp.int32)
 
+    fixed = jnp.int32(FACING[entry["facing"]]) if facing else None
+
     def sample(key):
         goal_key, dir_key = jax.random.split(key)
         goal = goals_j[jax.random.randint(goal_key, (), 0, goals_j.shape[0])]
-        direction = jax.random.randint(dir_key, (), 0, NUM_DIRECTIONS, jnp.int32)
+        direction = (fixed if facing else
+                     jax.random.randint(dir_key, (), 0, NUM_DIRECTIONS, jnp.int32))
         return Level(wall_map=walls_j, goal_pos=goal, agent_pos=start_j, agent_dir=direction)
 
     return LevelFamily(entry["name"], walls.shape[0], walls.shape[1], entry["max_steps"], sample)
@@ -195,3 +204,26 @@ def get(name: str) -> LevelFamily:
     if match:
         return perfect_maze(int(match.group(1)))
     raise ValueError(f"unknown maze {name!r}; known: {', '.join(names())}")
+
+
+@functools.lru_cache(maxsize=None)
+def held_out(name: str, start_direction: str = "random", max_steps: int | None = None
+             ) -> LevelFamily:
+    """The family ``name`` as a held-out evaluation plays it: the agent's start direction drawn
+    at random (the PAIRED line's protocol) or the one the maze records (``"maze"``: JaxUED's
+    prefabs, which face east but LabyrinthFlipped west), and every episode cut at ``max_steps``
+    (None: the family's own limit, 2 * size**2; JaxUED evaluates at its training limit, 250).
+    A maze without a recorded direction raises a ValueError under ``"maze"``."""
+    if start_direction not in START_DIRECTIONS:
+        raise ValueError(f"start direction {start_direction!r}: one of {START_DIRECTIONS}")
+    family = get(name)
+    if start_direction == "maze":
+        entry = _transfer_entries().get(name)
+        if entry is None or "facing" not in entry:
+            facing = sorted(n for n, e in _transfer_entries().items() if "facing" in e)
+            raise ValueError(f"maze {name!r} records no start direction; those that do: "
+                             f"{', '.join(facing)}")
+        family = _fixed_maze(entry, facing=True)
+    if max_steps is not None:
+        family = dataclasses.replace(family, max_steps=max_steps)
+    return family
