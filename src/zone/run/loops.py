@@ -19,6 +19,7 @@ import numpy as np
 from zone.curricula.base import Loop
 from zone.run import factory, pictures
 from zone.run.config import TrainConfig, replace_nested
+from zone.run.validate import field_at
 
 EVAL_STREAM = 1   # the held-out evaluation's random stream
 
@@ -149,8 +150,8 @@ PPO_FIELDS = ("ppo", "paired.ppo")
 def with_schedule_lengths(config: TrainConfig) -> TrainConfig:
     """``config`` with each linear learning-rate schedule that names no length annealed over the
     run's update count, as JaxUED's linear_schedule anneals over its num_updates."""
-    unset = [path for path in PPO_FIELDS if _nested(config, path).lr_schedule == "linear"
-             and _nested(config, path).anneal_updates == 0]
+    unset = [path for path in PPO_FIELDS if field_at(config, path).lr_schedule == "linear"
+             and field_at(config, path).anneal_updates == 0]
     if not unset:
         return config
     updates = updates_for(config)
@@ -162,12 +163,6 @@ def with_schedule_lengths(config: TrainConfig) -> TrainConfig:
             where = where.setdefault(part, {})
         where[leaf] = {"anneal_updates": updates}
     return replace_nested(config, changes)
-
-
-def _nested(config, path: str):
-    for part in path.split("."):
-        config = getattr(config, part)
-    return config
 
 
 def updates_for(config: TrainConfig, loop: Optional[Loop] = None) -> int:

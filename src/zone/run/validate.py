@@ -206,7 +206,7 @@ def _check_sizes(config) -> None:
                                           f"{cells - 2})", walls)
         learners = ("ppo",) + (("paired.ppo",) if teacher == "paired" else ())
         for learner in learners:
-            minibatches = _get(config, learner).minibatches
+            minibatches = field_at(config, learner).minibatches
             if config.num_levels % minibatches:
                 _fail(f"{learner}.minibatches", f"must divide --num-levels {config.num_levels} "
                                                 f"(minibatches split the levels)", minibatches)
@@ -227,14 +227,14 @@ def _check_sizes(config) -> None:
                ("sac.log_std_min", "sac.log_std_max"),
                ("goal_teacher.sac.log_std_min", "goal_teacher.sac.log_std_max"))
     for low, high in ordered:
-        a, b = _get(config, low), _get(config, high)
+        a, b = field_at(config, low), field_at(config, high)
         if a > b:
             _fail(low, f"must not exceed {flag(high)} {b}", a)
     for sac in ("sac", "goal_teacher.sac"):
-        if _get(config, f"{sac}.batch_size") > _get(config, f"{sac}.replay_capacity"):
+        if field_at(config, f"{sac}.batch_size") > field_at(config, f"{sac}.replay_capacity"):
             _fail(f"{sac}.batch_size", f"must not exceed {flag(sac + '.replay_capacity')} "
-                                       f"{_get(config, sac + '.replay_capacity')}",
-                  _get(config, f"{sac}.batch_size"))
+                                       f"{field_at(config, sac + '.replay_capacity')}",
+                  field_at(config, f"{sac}.batch_size"))
     gan = config.domain_gan
     if gan.new_goals + gan.old_goals > gan.first_goals:
         _fail("domain_gan.new_goals", f"plus {flag('domain_gan.old_goals')} ({gan.old_goals}) "
@@ -268,7 +268,8 @@ def at_least(name: str, value, low: int) -> None:
         raise ConfigValueError(f"{name} must be >= {low}, got {value!r}")
 
 
-def _get(config, path: str) -> Any:
+def field_at(config, path: str) -> Any:
+    """The value at a dotted field path of a config (``paired.ppo.epochs``)."""
     for part in path.split("."):
         config = getattr(config, part)
     return config

@@ -66,7 +66,7 @@ def _fixed_maze(entry: dict, facing: bool = False) -> LevelFamily:
     def sample(key):
         goal_key, dir_key = jax.random.split(key)
         goal = goals_j[jax.random.randint(goal_key, (), 0, goals_j.shape[0])]
-        direction = (fixed if facing else
+        direction = (fixed if fixed is not None else
                      jax.random.randint(dir_key, (), 0, NUM_DIRECTIONS, jnp.int32))
         return Level(wall_map=walls_j, goal_pos=goal, agent_pos=start_j, agent_dir=direction)
 
@@ -216,7 +216,7 @@ def held_out(name: str, start_direction: str = "random", max_steps: int | None =
     A maze without a recorded direction raises a ValueError under ``"maze"``."""
     if start_direction not in START_DIRECTIONS:
         raise ValueError(f"start direction {start_direction!r}: one of {START_DIRECTIONS}")
-    family = get(name)
+    family = get(name)   # an unknown name stops here, naming the known ones
     if start_direction == "maze":
         entry = _transfer_entries().get(name)
         if entry is None or "facing" not in entry:
