@@ -10,6 +10,8 @@ Each test file's compiled programs are let go when the file ends. A loaded progr
 
 import gc
 import os
+import subprocess
+import sys
 
 import jax
 import pytest
@@ -21,6 +23,19 @@ from zone import enable_compilation_cache
 os.environ.setdefault("ZONE_JAX_CACHE_MIN_SECONDS", "0")
 enable_compilation_cache()
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+
+@pytest.fixture(scope="session")
+def reference_run(tmp_path_factory):
+    """A finished ``zone train`` run of ``variants.TINY_FLAGS`` (200 updates), made once per
+    test worker and shared by the files that read it (the driver's and the run-safety checks):
+    tests copy it before they change it."""
+    from variants import TINY_FLAGS
+    run_dir = tmp_path_factory.mktemp("runs") / "reference"
+    result = subprocess.run([sys.executable, "-m", "zone.cli", "train", *TINY_FLAGS, "--run-dir",
+                             str(run_dir)], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    return run_dir
 
 
 @pytest.fixture(autouse=True, scope="module")

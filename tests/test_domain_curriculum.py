@@ -23,6 +23,8 @@ from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum, updates_for
 from zone.teachers.goal_sac import GoalTeacher, GoalTeacherConfig
 from zone.zpd import ZoneSettings, positive_regret
 
+import variants
+
 ZONE_FIELDS = [f.name for f in dataclasses.fields(ZoneSettings)]
 
 HORIZON, GOALS = 12, 3
@@ -237,14 +239,10 @@ def test_the_teacher_clips_regret_only_when_asked():
 
 
 def tiny(algo="paired", zone="none", **domains):
-    return replace_nested(preset("paper", algo, "point-mass"), {
-        "zone": zone, "num_levels": 2, "rounds": 4,
-        "domains": {"horizon": HORIZON, "eval_episodes": 2, **domains},
-        "sac": {"hidden": (16, 16), "batch_size": 8, "replay_capacity": 400,
-                "num_seed_steps": 10},
-        "goal_teacher": {"sac": {"hidden": (16, 16), "batch_size": 4}, "buffer_capacity": 50,
-                         "updates_per_round": 3},
-        "eval": {"every": 2}, "checkpoint_every": 2, "images_every": 2, "tensorboard": False})
+    """The suite's tiny run of ``algo`` on the point mass, 4 rounds (``variants.tiny``: the
+    programs the other files' runs of the variant compile), with ``domains`` settings."""
+    config = variants.tiny(variants.Variant(algo, "point-mass", zone), 4)
+    return replace_nested(config, {"domains": domains}) if domains else config
 
 
 def rows_of(path):
@@ -275,10 +273,12 @@ def test_grad_multiplies_on_the_dense_domains_and_adds_on_the_maze(name):
 
 @pytest.mark.parametrize("algo, zone, domains", [
     ("paired", "none", {}),
-    ("paired", "reject", {}),
+    # REJECT reads the other difficulty and utility (the defaults run in REJECT+GRAD's run,
+    # whose programs the resume tests share).
+    ("paired", "reject", {"difficulty": "return", "utility": "success"}),
     # GRAD alone is in REJECT+GRAD's run (below), so it waits for `-m slow` (the suite's budget).
     pytest.param("paired", "grad", {}, marks=pytest.mark.slow),
-    ("paired", "reject+grad", {"difficulty": "return", "utility": "success"}),
+    ("paired", "reject+grad", {}),
     ("grad-only", "none", {}),
 ])
 def test_every_variant_trains_end_to_end(tmp_path, algo, zone, domains):

@@ -19,6 +19,8 @@ from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum
 from zone.teachers.domain_gan import DomainGAN, DomainGANConfig
 from zone.zpd import ZoneSettings, strictly_inside
 
+import variants
+
 LOW, HIGH = (-1.0, 0.5), (10.0, 1.3)
 SMALL = DomainGANConfig(gan_iterations=30, first_goals=10, new_goals=4, old_goals=3, fifo_size=12)
 
@@ -140,15 +142,9 @@ def test_reject_trains_only_on_the_goals_in_the_zone():
 
 
 def tiny(zone="none"):
-    return replace_nested(preset("paper", "goalgan", "point-mass"), {
-        "zone": zone, "rounds": 5, "domains": {"horizon": 10, "eval_episodes": 2,
-                                               "gan_evaluations": 2, "gan_retrain_every": 3,
-                                               "gan_pretrain_states": 40},
-        "sac": {"hidden": (16, 16), "batch_size": 8, "replay_capacity": 2000,
-                "num_seed_steps": 5},
-        "domain_gan": {"gan_iterations": 5, "first_goals": 8, "new_goals": 4, "old_goals": 2,
-                       "fifo_size": 10},
-        "eval": {"every": 2}, "checkpoint_every": 2, "images_every": 2, "tensorboard": False})
+    """The suite's tiny Goal GAN run on the point mass, 5 rounds (``variants.tiny``: the
+    programs the other files' runs of the variant compile)."""
+    return variants.tiny(variants.Variant("goalgan", "point-mass", zone), 5)
 
 
 def rows_of(path):

@@ -16,20 +16,17 @@ from zone.run.config import TrainConfig, preset, replace_nested
 from zone.run.files import CHECKPOINT_NAME, MetricsLog
 from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum, seed_dir, updates_for
 
+import variants
+
 UPDATES = 3
 
 
 def tiny(zone: str = "none", **goals) -> TrainConfig:
-    """The point U-maze with 20-step episodes, 4 environments, 12 goals and a small GAN."""
-    config = replace_nested(preset("paper", "goalgan"), {
-        "zone": zone,
-        "goals": {"batch_steps": 80, "horizon": 20, "student_iterations": 2,
-                  "pretrain_states": 40, "on_policy_states": 40, "wall_contacts": False,
-                  "eval_horizon": 20, "eval_episodes": 1, **goals},
-        "gan": {"gan_iterations": 5, "num_new_goals": 8, "num_old_goals": 4},
-        "eval": {"every": 2}, "checkpoint_every": 1, "images_every": 2, "tensorboard": False})
-    per_update = build_curriculum(config).steps_per_update
-    return replace_nested(config, {"total_steps": UPDATES * per_update})
+    """The suite's tiny Goal GAN run on the point U-maze, ``UPDATES`` long (``variants.tiny``:
+    20-step episodes, 4 environments, 12 goals, a small GAN; the programs the other files' runs
+    of the variant compile), with ``goals`` settings."""
+    variant = variants.Variant("goalgan", "point-umaze", zone)
+    return variants.tiny(variant, UPDATES, goals=goals) if goals else variants.tiny(variant, UPDATES)
 
 
 def rows_of(path):
@@ -134,9 +131,9 @@ def test_same_seed_same_metrics_and_a_resumed_run_matches(tmp_path):
     Trainer(other, tmp_path / "c", progress=False).run()
     assert rows_of(tmp_path / "c") != first
 
-    # Stop after one update (a checkpoint is written every update), then resume to the end.
+    # Stop after one update (a run's last update is checkpointed), then resume to the end.
     # The short run ends with an evaluation of its own at update 1; nothing else may differ.
-    short = replace_nested(config, {"total_steps": config.total_steps // UPDATES})
+    short = replace_nested(config, {"rounds": 1})
     Trainer(short, tmp_path / "resumed", progress=False).run()
     assert (tmp_path / "resumed" / CHECKPOINT_NAME).exists()
     Trainer(config, tmp_path / "resumed", resume=True, progress=False).run()

@@ -21,9 +21,9 @@ from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import Trainer, build_curriculum
 from zone.teachers.paired import PAIREDConfig, PAIREDTeacher
 
+import variants
+
 K = 4
-SMALL_TEACHER = {"num_walls": 3, "noise_dim": 4,
-                 "net": {"conv_filters": 4, "lstm_size": 8, "head_size": 8}}
 
 
 def leaves_equal(a, b) -> bool:
@@ -179,7 +179,7 @@ def paired_parts():
         return jax.jit(update)
 
     plain = Curriculum(base.env, teacher, base.net, config.ppo, K, antagonist=True)
-    state = jax.jit(plain.init)(jax.random.PRNGKey(0))
+    state = plain.init(jax.random.PRNGKey(0))      # eager, as the Trainer does: its ops are cached
     return state, program(False, False), program(True, True), program(False, False, "update")
 
 
@@ -355,14 +355,9 @@ UPDATES = 2
     pytest.param(a, z, id=f"{a}+{z}", marks=[pytest.mark.slow] if (a, z) in COVERED_ELSEWHERE else [])
     for a, z in VARIANTS])
 def test_variant_end_to_end(algo, zone, tmp_path):
-    config = replace_nested(TrainConfig(), {
-        "algo": algo, "zone": zone, "total_steps": K * 16 * UPDATES, "num_levels": K,
-        "maze": {"height": 5, "width": 5, "max_steps": 12},
-        "dr": {"num_walls": 3, "new_level_per_episode": zone == "none"},
-        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16, "epochs": 1},
-        "paired": {**SMALL_TEACHER, "ppo": {"epochs": 1}},
-        "eval": {"mazes": ("TrivialMaze",), "episodes": 2, "every": UPDATES},
-        "tensorboard": False})
+    # The suite's tiny run of the variant (``variants.tiny``), whose programs the other files'
+    # runs of it share.
+    config = variants.tiny(variants.Variant(algo, "maze", zone), UPDATES)
     run_dir = tmp_path / "run"
     Trainer(config, run_dir, progress=False).run()
     rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]

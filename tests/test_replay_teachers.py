@@ -215,9 +215,14 @@ def test_the_scores_library_on_hand_worked_values():
 
 
 def in_default_run(algo: str, zone: str) -> bool:
-    """Every teacher alone and with REJECT+GRAD (both halves' code), and the halves alone on one
-    teacher; the rest of the cross waits for `-m slow` (the suite's budget)."""
-    return zone in ("none", "reject+grad") or algo == "robust-plr"
+    """Every teacher with REJECT+GRAD (both halves' code), and SFL alone; the rest of the cross
+    waits for `-m slow` (the suite's budget), its code run by default elsewhere: PLR, Robust PLR
+    and ACCEL alone by ``test_robust_plr_never_updates_on_a_new_level`` and
+    ``test_accel_mutants_differ_from_their_parents_by_at_most_the_edit_count`` (ten updates
+    each), REJECT alone and GRAD alone by ``test_reject_keeps_levels_outside_the_zone_out_of_the_
+    buffer`` and ``test_grad_enters_the_level_score`` on the teacher, and in the loop they share
+    (``zone.curricula.on_policy``) by the maze's DR+REJECT run and PAIRED's GRAD wiring tests."""
+    return zone == "reject+grad" or (algo, zone) == ("sfl", "none")
 
 
 @pytest.mark.parametrize("algo, zone", [

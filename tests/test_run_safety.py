@@ -20,7 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from test_training import TINY, reference_run, without_timing  # noqa: F401 (a fixture)
+from test_training import TINY, without_timing
 from zone.run import files
 from zone.run.config import from_dict
 from zone.run.files import (CHECKPOINT_NAME, PREVIOUS_CHECKPOINT_NAME, MetricsLog,

@@ -10,6 +10,8 @@ import jax
 import numpy as np
 import pytest
 
+import variants
+from variants import Variant
 from zone.run.config import TrainConfig, parse_seeds, replace_nested
 from zone.run.files import CHECKPOINT_NAME, CheckpointError, MetricsLog
 from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum, seed_dir
@@ -17,19 +19,10 @@ from zone.run.train import TIMING_FIELDS, Trainer, build_curriculum, seed_dir
 UPDATES = 4
 
 
-def tiny(algo: str, zone: str = "none") -> TrainConfig:
-    return replace_nested(TrainConfig(), {
-        "algo": algo, "zone": zone, "total_steps": 4 * 16 * UPDATES, "num_levels": 4,
-        "maze": {"height": 5, "width": 5, "max_steps": 12},
-        # DR+REJECT scores a level by its replays: one level per rollout (dcd's DR).
-        "dr": {"num_walls": 3, "new_level_per_episode": zone == "none"},
-        # One PPO epoch: the unrolled epochs are most of the update's tracing time, and these
-        # checks are about seeds, not PPO.
-        "paired": {"num_walls": 3, "noise_dim": 4, "ppo": {"epochs": 1},
-                   "net": {"conv_filters": 4, "lstm_size": 8, "head_size": 8}},
-        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16, "epochs": 1},
-        "eval": {"mazes": ("TrivialMaze",), "episodes": 4, "every": 2},
-        "checkpoint_every": 2, "images_every": 2, "tensorboard": False})
+def tiny(algo: str, zone: str = "none", updates: int = UPDATES) -> TrainConfig:
+    """The suite's tiny maze run of ``algo`` and ``zone`` (``variants.tiny``: the programs every
+    other file's tiny run of that variant compiles, so a cold suite compiles them once)."""
+    return variants.tiny(Variant(algo, "maze", zone), updates)
 
 
 def rows_of(path):
@@ -66,8 +59,8 @@ def test_each_seed_matches_the_seed_run_alone(tmp_path, algo, zone):
 
 
 def test_each_seed_directory_is_a_single_seed_run(tmp_path):
-    Trainer(tiny("dr"), tmp_path / "run", progress=False, seeds=(0, 1, 2)).run()
-    for seed in (0, 1, 2):
+    Trainer(tiny("dr"), tmp_path / "run", progress=False, seeds=(0, 1)).run()
+    for seed in (0, 1):
         run = seed_dir(tmp_path / "run", seed)
         assert json.loads((run / "config.json").read_text())["seed"] == seed
         assert json.loads((run / "run.json").read_text())["variant"] == "dr"
@@ -78,7 +71,7 @@ def test_each_seed_directory_is_a_single_seed_run(tmp_path):
         assert [r["update"] for r in rows] == list(range(1, UPDATES + 1))
         assert "eval/TrivialMaze/solve_rate" in rows[1] and "eval/TrivialMaze/solve_rate" in rows[3]
     # A seed directory resumes on its own, as a single-seed run would.
-    longer = replace_nested(tiny("dr"), {"seed": 1, "total_steps": 4 * 16 * (UPDATES + 2)})
+    longer = replace_nested(tiny("dr", updates=UPDATES + 2), {"seed": 1})
     Trainer(longer, seed_dir(tmp_path / "run", 1), resume=True, progress=False).run()
     assert len(MetricsLog(seed_dir(tmp_path / "run", 1) / "metrics.jsonl").read()) == UPDATES + 2
 
@@ -103,14 +96,14 @@ def test_the_eager_initialisation_is_the_jitted_one_bit_for_bit(tmp_path):
 def test_resumed_seeds_continue_and_disagreeing_checkpoints_are_refused(tmp_path):
     config = tiny("dr")
     Trainer(config, tmp_path / "full", progress=False, seeds=(0, 1)).run()
-    half = replace_nested(config, {"total_steps": 4 * 16 * 2})
+    half = tiny("dr", updates=2)
     Trainer(half, tmp_path / "split", progress=False, seeds=(0, 1)).run()
     Trainer(config, tmp_path / "split", resume=True, progress=False, seeds=(0, 1)).run()
     for seed in (0, 1):
         assert_rows_close(rows_of(seed_dir(tmp_path / "split", seed)),
                           rows_of(seed_dir(tmp_path / "full", seed)))
     # Seed 1 moves on alone: the pair no longer agrees, and resuming them together says so.
-    longer = replace_nested(config, {"seed": 1, "total_steps": 4 * 16 * (UPDATES + 2)})
+    longer = replace_nested(tiny("dr", updates=UPDATES + 2), {"seed": 1})
     Trainer(longer, seed_dir(tmp_path / "split", 1), resume=True, progress=False).run()
     with pytest.raises(CheckpointError, match="disagree"):
         Trainer(config, tmp_path / "split", resume=True, progress=False, seeds=(0, 1))

@@ -22,15 +22,9 @@ from zone.run.files import CHECKPOINT_NAME, CheckpointError, MetricsLog
 from zone.run.train import TIMING_FIELDS, Trainer
 from zone.teachers.dr import DomainRandomisation
 
-# A tiny run for the driver checks: 5x5 mazes, 4 levels x 16 steps, LSTM 16, 200 updates.
-# One PPO epoch: the unrolled epochs are most of an update's tracing time, and the runs below
-# check the run's files and lifecycle, not PPO (test_ppo does).
-TINY = ["--maze.height", "5", "--maze.width", "5", "--maze.max-steps", "30", "--dr.num-walls", "3",
-        "--num-levels", "4", "--ppo.num-steps", "16", "--ppo.epochs", "1",
-        "--student.lstm-size", "16",
-        "--total-steps", str(4 * 16 * 200), "--updates-per-chunk", "2", "--checkpoint-every", "2",
-        "--eval-mazes", "TrivialMaze", "TrivialMaze2", "--eval-episodes", "4", "--eval.every", "50",
-        "--images-every", "100", "--no-progress", "--no-gifs"]
+from variants import TINY_FLAGS
+
+TINY = TINY_FLAGS
 
 
 def zone(*args, **kwargs):
@@ -40,14 +34,6 @@ def zone(*args, **kwargs):
 
 def without_timing(rows):
     return [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in rows]
-
-
-@pytest.fixture(scope="module")
-def reference_run(tmp_path_factory):
-    run_dir = tmp_path_factory.mktemp("runs") / "reference"
-    result = zone("train", *TINY, "--run-dir", str(run_dir))
-    assert result.returncode == 0, result.stderr
-    return run_dir
 
 
 def test_same_seed_same_metrics(reference_run, tmp_path):

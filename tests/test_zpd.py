@@ -11,6 +11,8 @@ from zone.learners import ppo, rollout
 from zone.run.config import TrainConfig, replace_nested
 from zone.run.train import build_curriculum
 
+from variants import Variant, tiny
+
 
 @pytest.mark.parametrize("seed", range(20))
 def test_refill_keeps_accepted_and_only_uses_accepted(seed):
@@ -132,7 +134,9 @@ def _small_curriculum(**kwargs):
     from zone.curricula.on_policy import Curriculum, ZoneSettings
     config = replace_nested(TrainConfig(), {"maze": {"height": 5, "width": 5, "max_steps": 12},
                                             "dr": {"num_walls": 3}, "student": {"lstm_size": 16},
-                                            "ppo": {"num_steps": 16}})
+                                            # One PPO epoch: a program a fifth the size to
+                                            # compile, and the skip is the same for any count.
+                                            "ppo": {"num_steps": 16, "epochs": 1}})
     base = build_curriculum(config)
     return Curriculum(base.env, base.teacher, base.net, config.ppo, 4, zone=ZoneSettings(**kwargs))
 
@@ -155,12 +159,8 @@ def test_all_rejected_skips_the_student_update_unless_asked(train_anyway):
 
 def test_dr_reject_run_logs_diagnostics_in_range(tmp_path):
     from zone.run.train import Trainer
-    config = replace_nested(TrainConfig(), {
-        "zone": "reject", "total_steps": 4 * 16 * 6, "num_levels": 4,
-        "maze": {"height": 5, "width": 5, "max_steps": 12},
-        "dr": {"num_walls": 3, "new_level_per_episode": False},
-        "student": {"lstm_size": 16}, "ppo": {"num_steps": 16},
-        "eval": {"mazes": ("TrivialMaze",), "episodes": 2, "every": 6}, "tensorboard": False})
+    # The suite's tiny DR+REJECT run (``variants.tiny``), whose programs other files share.
+    config = tiny(Variant("dr", "maze", "reject"), 6)
     Trainer(config, tmp_path / "run", progress=False).run()
     rows = [__import__("json").loads(l) for l in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert len(rows) == 6

@@ -52,6 +52,17 @@ DOMAINS = {"num_levels": 2,
            "domain_gan": {"gan_iterations": 5, "first_goals": 8, "new_goals": 4,
                           "old_goals": 2, "fifo_size": 10},
            "eval": {"every": 2}}
+# The command line's tiny DR run, for the driver's checks (``conftest.reference_run``): 5x5 mazes, 4 levels x 16 steps, LSTM 16, 200 updates.
+# One PPO epoch: the unrolled epochs are most of an update's tracing time, and the runs below
+# check the run's files and lifecycle, not PPO (test_ppo does).
+TINY_FLAGS = ["--maze.height", "5", "--maze.width", "5", "--maze.max-steps", "30", "--dr.num-walls", "3",
+              "--num-levels", "4", "--ppo.num-steps", "16", "--ppo.epochs", "1",
+              "--student.lstm-size", "16",
+              "--total-steps", str(4 * 16 * 200), "--updates-per-chunk", "2", "--checkpoint-every", "2",
+              "--eval-mazes", "TrivialMaze", "TrivialMaze2", "--eval-episodes", "4", "--eval.every", "50",
+              "--images-every", "100", "--no-progress", "--no-gifs"]
+
+
 EVERY_RUN = {"updates_per_chunk": 1, "checkpoint_every": 2, "images_every": 2,
              "tensorboard": False}
 
