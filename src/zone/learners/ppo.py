@@ -22,14 +22,15 @@ The paper preset keeps both off (the reference's returns exactly); a test comput
 hand-built rollout.
 
 Each update replays the whole rollout through the network from the rollout's initial state
-(zero for an LSTM: ``apply_fn`` gets carry None) with the stored episode resets; minibatches
-split the environments.
+(zero for an LSTM: ``apply_fn`` gets carry None; a rollout that continued an earlier one's
+episodes passes its starting carry, ``Batch.start_carry``) with the stored episode resets;
+minibatches split the environments.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal
+from typing import Any, Callable, Literal
 
 import jax
 import jax.numpy as jnp
@@ -73,7 +74,8 @@ class PPOConfig:
     advance it"""
     anneal_updates: int = 0
     """the updates a linear schedule anneals over (0: the run's own count, set when the run is
-    built)"""
+    built; a run grown when it resumes anneals over its new length from then on, as JaxUED's
+    schedule would with a larger num_updates)"""
 
 
 def learning_rate(config: PPOConfig) -> float | optax.Schedule:
@@ -136,28 +138,32 @@ def gae(rewards, values, done, truncated, last_value, gamma: float, lam: float,
 
 @struct.dataclass
 class Batch:
-    """A trajectory with its advantages and value targets, (T, B) each."""
+    """A trajectory with its advantages and value targets, (T, B) each; ``start_carry``, the
+    policy's carry (B, ...) at the rollout's first step, or None for the zero state."""
 
     trajectory: Trajectory
     advantages: jax.Array
     targets: jax.Array
+    start_carry: Any = None
 
 
-def make_batch(trajectory: Trajectory, end: RolloutEnd, config: PPOConfig) -> Batch:
+def make_batch(trajectory: Trajectory, end: RolloutEnd, config: PPOConfig,
+               start_carry: Any = None) -> Batch:
     advantages, targets = gae(trajectory.rewards, trajectory.values, trajectory.done,
                               trajectory.truncated, end.value, config.gamma, config.gae_lambda,
                               config.bootstrap_time_limits, config.bootstrap_rollout_end)
     if config.normalize_advantages:
         advantages = ((advantages - advantages.mean())
                       / (advantages.std(ddof=1) + ADVANTAGE_EPS))
-    return Batch(trajectory=trajectory, advantages=advantages, targets=targets)
+    return Batch(trajectory=trajectory, advantages=advantages, targets=targets,
+                 start_carry=start_carry)
 
 
 def loss_terms(params, apply_fn: Callable, batch: Batch, config: PPOConfig):
     """The PPO loss pieces per step, (T, B) each: policy, value and entropy terms, and the
     diagnostics (approximate KL, clipped share)."""
     traj = batch.trajectory
-    policy, values, _ = apply_fn(params, traj.obs, traj.resets, None)
+    policy, values, _ = apply_fn(params, traj.obs, traj.resets, batch.start_carry)
     log_probs = policy.log_prob(traj.actions)
     entropy = policy.entropy()
 
@@ -192,12 +198,18 @@ def loss(params, apply_fn: Callable, batch: Batch, config: PPOConfig):
     return total_loss(terms, config), {k: v.mean() for k, v in terms.items()}
 
 
-def _split_envs(tree, order, minibatches: int):
-    """Reorders the env axis (axis 1) and splits it into minibatches along a new leading axis."""
+def _split_envs(batch: Batch, order, minibatches: int) -> Batch:
+    """Reorders the env axis (axis 1 of the (T, B) arrays, axis 0 of the start carry) and
+    splits it into minibatches along a new leading axis."""
     def split(x):
         x = jnp.take(x, order, axis=1)
         return x.reshape((x.shape[0], minibatches, -1) + x.shape[2:]).swapaxes(0, 1)
-    return jax.tree_util.tree_map(split, tree)
+
+    def split_carry(x):
+        return jnp.take(x, order, axis=0).reshape((minibatches, -1) + x.shape[1:])
+
+    steps = jax.tree_util.tree_map(split, batch.replace(start_carry=None))
+    return steps.replace(start_carry=jax.tree_util.tree_map(split_carry, batch.start_carry))
 
 
 def update(key: jax.Array, train_state: TrainState, batch: Batch, config: PPOConfig):
@@ -244,7 +256,8 @@ class PPOLearner:
         return state.params
 
     def update(self, key: jax.Array, state: TrainState, trajectory: Trajectory, end: RolloutEnd,
-               mask=None) -> tuple[TrainState, dict]:
+               mask=None, start_carry=None) -> tuple[TrainState, dict]:
         if mask is not None:
             raise ValueError("PPO learns from whole rollouts: REJECT selects their tasks instead")
-        return update(key, state, make_batch(trajectory, end, self.config), self.config)
+        return update(key, state, make_batch(trajectory, end, self.config, start_carry),
+                      self.config)

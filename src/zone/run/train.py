@@ -70,7 +70,7 @@ class Trainer:
         else:
             self.runs = [SeedRun(config, run_dir)]
         self.kind = kind(config)
-        self.curriculum = self.kind.build(config)
+        self.curriculum = build_curriculum(config)
         self.num_updates = updates_for(config, self.curriculum)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
         self._compiled: dict[int | str, object] = {}
