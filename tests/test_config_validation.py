@@ -71,9 +71,10 @@ def test_every_numeric_field_declares_its_range():
 
 def test_defaults_and_every_preset_pass():
     from zone.run.config import PRESETS
+    from zone.run.presets import PRESET_ALGOS
     from zone.teachers.registry import ALGOS, entry
     for name in PRESETS:
-        for algo in ALGOS:
+        for algo in PRESET_ALGOS.get(name, ALGOS):
             for world in entry(algo).worlds:
                 validate.check(preset(name, algo, world))
 

@@ -40,7 +40,7 @@ USAGE = """usage: zone {train,eval,levels,sweep,report,bench} [--help] ...
 
 @dataclasses.dataclass
 class Train:
-    """Train a student. Flags override the preset (--preset paper|cpu, default paper)."""
+    """Train a student. Flags override the preset (--preset paper|cpu|jaxued, default paper)."""
 
     config: Annotated[TrainConfig, tyro.conf.arg(name="")]
     run_dir: Path = Path("runs/latest")

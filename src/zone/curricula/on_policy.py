@@ -63,6 +63,16 @@ class CurriculumState:
         return student_at(self.students, PROTAGONIST)
 
 
+@struct.dataclass
+class ContinuingState(CurriculumState):
+    """The state of a curriculum whose episodes run on across updates (``continue_episodes``):
+    also ``episodes``, where each student's last rollout ended (``rollout.RolloutEnd`` stacked
+    over the students), the next one's start. A class of its own, so the other runs' states
+    (and checkpoints) keep their fields."""
+
+    episodes: Any = None
+
+
 def student_at(students: TrainState, index: int) -> TrainState:
     return jax.tree_util.tree_map(lambda x: x[index], students)
 
@@ -125,19 +135,29 @@ class Curriculum:
             from ``teacher.sample_level(key, teacher_state)`` (DR as ucl-dark/paired runs it)
             instead of replaying the proposed one. A task's scores then pool the episodes of
             every level its environment slot played.
+        continue_episodes: each update's rollouts go on where the last update's ended (the
+            worlds, observations and LSTM carries kept in the state, PPO replaying from the
+            carried LSTM state) instead of starting K proposed levels afresh: JaxUED's DR. With
+            ``new_level_per_episode``, for one student and no REJECT (whose tasks it would
+            need); the levels an update reports are those its rollout started on.
     """
 
     def __init__(self, env: World, teacher: Teacher, net, ppo_config: ppo.PPOConfig,
                  num_levels: int, antagonist: bool = False, zone: ZoneSettings = ZoneSettings(),
-                 clip_regret: bool = True, new_level_per_episode: bool = False):
+                 clip_regret: bool = True, new_level_per_episode: bool = False,
+                 continue_episodes: bool = False):
         if new_level_per_episode and not hasattr(teacher, "sample_level"):
             raise ValueError(f"{type(teacher).__name__} cannot draw a new level per episode")
+        if continue_episodes and (antagonist or zone.reject or not new_level_per_episode):
+            raise ValueError("continue_episodes runs one student with a new level per episode "
+                             "and no REJECT")
         self.env, self.teacher, self.net = env, teacher, net
         self.ppo_config, self.num_levels = ppo_config, num_levels
         self.learner = ppo.PPOLearner(net.apply, ppo_config)
         self.num_students = 2 if antagonist else 1
         self.zone, self.clip_regret = zone, clip_regret
         self.new_level_per_episode = new_level_per_episode
+        self.continue_episodes = continue_episodes
 
     @property
     def steps_per_update(self) -> int:
@@ -152,8 +172,24 @@ class Curriculum:
             return self.learner.init(k, self.net.init(k, obs, jnp.ones((1, 1), jnp.bool_)))
 
         students = jax.vmap(new_student)(jax.random.split(student_key, self.num_students))
-        return CurriculumState(students=students, teacher=self.teacher.init(teacher_key),
-                               key=run_key, update=jnp.zeros((), jnp.int32))
+        teacher = self.teacher.init(teacher_key)
+        state = CurriculumState(students=students, teacher=teacher, key=run_key,
+                                update=jnp.zeros((), jnp.int32))
+        if self.continue_episodes:
+            # The first rollout's start: K proposed levels, every episode starting.
+            propose_key, reset_key = jax.random.split(jax.random.fold_in(run_key, 1))
+            levels, _ = self.teacher.propose(propose_key, teacher, self.num_levels)
+            obs, world = jax.vmap(self.env.reset_to_level)(
+                jax.random.split(reset_key, self.num_levels), levels)
+            start = rollout.RolloutEnd(obs=obs, state=world,
+                                       resets=jnp.ones((self.num_levels,), jnp.bool_),
+                                       carry=self.net.initial_carry(self.num_levels),
+                                       value=jnp.zeros((self.num_levels,), jnp.float32))
+            episodes = jax.tree_util.tree_map(
+                lambda x: jnp.broadcast_to(x, (self.num_students,) + x.shape), start)
+            state = ContinuingState(students=students, teacher=teacher, key=run_key,
+                                    update=state.update, episodes=episodes)
+        return state
 
     def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Any]:
         """One round of Algorithm 1. Returns the new state, scalar metrics, and the levels."""
@@ -161,15 +197,22 @@ class Curriculum:
         k, s = self.num_levels, self.num_students
         students = state.students
 
-        # Generate tasks.
-        levels, proposal = self.teacher.propose(propose_key, state.teacher, k)
-
-        # Evaluate tasks: each student's rollouts on every level, and what they say of each.
+        # Generate tasks (or, continuing episodes, play on the levels the last update left).
         next_level = (functools.partial(self.teacher.sample_level, state=state.teacher)
                       if self.new_level_per_episode else None)
-        trajectories, ends = jax.vmap(
-            lambda key, params: self._rollout(key, params, levels, next_level))(
-            jax.random.split(rollout_key, s), students.params)
+        rollout_keys = jax.random.split(rollout_key, s)
+        if self.continue_episodes:
+            levels, proposal = student_at(state.episodes, PROTAGONIST).state.level, ()
+            trajectories, ends = jax.vmap(
+                lambda key, params, start: rollout.continue_on_tasks(
+                    key, self.env, self.net.apply, params, start, self.ppo_config.num_steps,
+                    next_level))(rollout_keys, students.params, state.episodes)
+        else:
+            levels, proposal = self.teacher.propose(propose_key, state.teacher, k)
+            # Evaluate tasks: each student's rollouts on every level, and what each says.
+            trajectories, ends = jax.vmap(
+                lambda key, params: self._rollout(key, params, levels, next_level))(
+                rollout_keys, students.params)
         scores, zone_metrics = self._score(trajectories, ends, state.protagonist.params)
         protagonist, antagonist = scores.protagonist, scores.antagonist
 
@@ -198,10 +241,13 @@ class Curriculum:
             train = train & gate
         zone_metrics["zone/student_trained"] = train[PROTAGONIST].astype(jnp.float32)
 
-        # Train the students.
+        # Train the students (from the carried LSTM states where episodes continue).
+        start_carries = state.episodes.carry if self.continue_episodes else None
+
         def train_students(_):
             return jax.vmap(self._train_student)(
-                jax.random.split(student_key, s), students, trajectories, ends, indices)
+                jax.random.split(student_key, s), students, trajectories, ends, indices,
+                start_carries)
 
         if gate is None:
             new_students, ppo_metrics = train_students(None)
@@ -242,7 +288,9 @@ class Curriculum:
             metrics.update(student_metrics("antagonist", antagonist))
             metrics.update({f"antagonist/ppo/{name}": v[ANTAGONIST] for name, v in ppo_metrics.items()})
             metrics["teacher/regret"] = scores.regret.mean()
-        state = CurriculumState(students=students, teacher=teacher, key=key, update=state.update + 1)
+        state = state.replace(students=students, teacher=teacher, key=key, update=state.update + 1)
+        if self.continue_episodes:
+            state = state.replace(episodes=ends)
         return state, metrics, levels
 
     def _score(self, trajectories: rollout.Trajectory, ends: rollout.RolloutEnd, params
@@ -361,10 +409,14 @@ class Curriculum:
     def _loss(self, params, batch: ppo.Batch) -> jax.Array:
         return ppo.loss(params, self.net.apply, batch, self.ppo_config)[0]
 
-    def _train_student(self, key, student: TrainState, trajectory, end, indices):
+    def _train_student(self, key, student: TrainState, trajectory, end, indices,
+                       start_carry=None):
         trajectory = zpd.select(trajectory, indices, axis=1)
         end = zpd.select(end, indices, axis=0)
-        return self.learner.update(key, student, trajectory, end)
+        if start_carry is None:
+            return self.learner.update(key, student, trajectory, end)
+        return self.learner.update(key, student, trajectory, end,
+                                   start_carry=zpd.select(start_carry, indices, axis=0))
 
     def run(self, state: CurriculumState, num_updates: int):
         """``num_updates`` updates in one program (``run_updates``)."""

@@ -57,8 +57,10 @@ class RolloutEnd:
 
 
 def collect(key: jax.Array, step_env: Callable, apply_fn: Callable, params,
-            initial_carry, obs, state, num_steps: int) -> tuple[Trajectory, RolloutEnd]:
-    """Plays ``num_steps`` steps of a policy in B worlds at once, from their first observations.
+            initial_carry, obs, state, num_steps: int, resets: Optional[jax.Array] = None
+            ) -> tuple[Trajectory, RolloutEnd]:
+    """Plays ``num_steps`` steps of a policy in B worlds at once, from their first observations
+    (every episode starting there, unless ``resets`` (B,) says which do).
 
     ``step_env(keys (B,), state, actions (B, ...)) -> (obs, state, reward, done, info)`` is a
     batched world step that starts a new episode where one ends (``info`` holds ``solved`` and
@@ -66,7 +68,8 @@ def collect(key: jax.Array, step_env: Callable, apply_fn: Callable, params,
     (T, B) inputs (see the module's docstring).
     """
     batch = jax.tree_util.tree_leaves(obs)[0].shape[0]
-    resets = jnp.ones((batch,), jnp.bool_)
+    if resets is None:
+        resets = jnp.ones((batch,), jnp.bool_)
 
     def step(carry, step_key):
         obs, state, resets, policy_carry = carry
@@ -103,6 +106,19 @@ def collect_on_tasks(key: jax.Array, world: World, apply_fn: Callable, params, i
     obs, state = jax.vmap(world.reset_to_level)(jax.random.split(reset_key, batch), tasks)
     step_env = jax.vmap(with_new_episodes(world, next_task))
     return collect(steps_key, step_env, apply_fn, params, initial_carry, obs, state, num_steps)
+
+
+def continue_on_tasks(key: jax.Array, world: World, apply_fn: Callable, params,
+                      start: RolloutEnd, num_steps: int,
+                      next_task: Optional[Callable[[jax.Array], Any]] = None
+                      ) -> tuple[Trajectory, RolloutEnd]:
+    """A rollout of ``num_steps`` that goes on where an earlier one ended (``start``, its
+    ``RolloutEnd``): the same worlds, observations and policy carry, running episodes carried on
+    rather than restarted (JaxUED's DR). Episodes that end start again as in
+    ``collect_on_tasks``."""
+    step_env = jax.vmap(with_new_episodes(world, next_task))
+    return collect(key, step_env, apply_fn, params, start.carry, start.obs, start.state,
+                   num_steps, start.resets)
 
 
 def add_time_axis(obs):

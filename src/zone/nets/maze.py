@@ -17,6 +17,11 @@ convolution Glorot-uniform, the LSTM's weights orthogonal with zero biases, the 
 layers orthogonal with gain sqrt(2), the policy output orthogonal with gain 0.01 (a near-uniform
 first policy), the value output orthogonal with gain 1, and the direction and step embeddings
 PyTorch's default for a linear layer (weights and biases uniform in +-1/sqrt(fan_in)).
+The student's ``init = "jaxued"`` starts it as JaxUED's maze scripts do instead
+(``examples/maze_dr.py``'s ``ActorCritic``): the convolution and the LSTM's input weights
+flax's default (LeCun-normal), its recurrent weights orthogonal gate by gate, the direction
+embedding orthogonal with gain sqrt(2) and a zero bias, the heads' hidden layers orthogonal with
+gain 2; ``head_activation = "relu"`` is that network's activation between the heads' layers.
 
 The networks run over whole sequences ``(T, B, ...)``: everything but the LSTM's recurrence
 (the convolution, the LSTM's input projection, the heads) is one batched product over all
@@ -28,7 +33,7 @@ matters most: its input projection (21,692 x 1,024) is nearly all of its 22M wei
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable, Literal, Optional
 
 import distrax
 import jax
@@ -49,6 +54,11 @@ POLICY_GAIN = 0.01
 VALUE_GAIN = 1.0
 # The reference's convolutions start Glorot-uniform with zero biases (its apply_init_).
 CONV_INIT = nn.initializers.xavier_uniform()
+# JaxUED's ActorCritic: its heads' hidden layers orthogonal with gain 2, its direction
+# embedding with gain sqrt(2).
+JAXUED_HIDDEN_GAIN = 2.0
+JAXUED_EMBEDDING_GAIN = 2.0 ** 0.5
+ACTIVATIONS = {"tanh": nn.tanh, "relu": nn.relu}
 
 
 def orthogonal(gain: float = 1.0):
@@ -80,6 +90,14 @@ def _host_orthonormal_columns(matrices: np.ndarray) -> np.ndarray:
     q, r = np.linalg.qr(np.asarray(matrices, np.float32))
     signs = np.sign(np.diagonal(r, axis1=-2, axis2=-1))[..., None, :]
     return (q * signs).astype(np.float32)
+
+
+def gatewise_orthogonal(key, shape, dtype=jnp.float32):
+    """(H, 4H) recurrent weights as flax's LSTM cells start them: one orthogonal (H, H) block
+    per gate, side by side."""
+    size, gates = shape[0], shape[1] // shape[0]
+    blocks = [orthogonal()(k, (size, size), dtype) for k in jax.random.split(key, gates)]
+    return jnp.concatenate(blocks, axis=1)
 
 
 def torch_default_dense(features: int, fan_in: int, name: str) -> nn.Dense:
@@ -140,25 +158,33 @@ class RecurrentActorCritic(nn.Module):
     num_actions: int
     lstm_size: int = 256
     head_size: int = 32
+    initialisers: str = "paired"
+    head_activation: str = "tanh"
 
     @nn.compact
     def __call__(self, features: jax.Array, resets: jax.Array, carry: Optional[LSTMCarry]):
         t, b = resets.shape
         if carry is None:
             carry = LSTMCarry.zeros(b, self.lstm_size)
-        # One bias for the gates: PyTorch's two (b_ih, b_hh) start at zero and only their sum acts.
-        gates_in = nn.Dense(4 * self.lstm_size, name="lstm_in", kernel_init=orthogonal())(features)
+        jaxued = self.initialisers == "jaxued"
+        # One bias for the gates: PyTorch's two (b_ih, b_hh) start at zero and only their sum
+        # acts (flax's cells: one zero bias, on the recurrent side).
+        input_init = nn.initializers.lecun_normal() if jaxued else orthogonal()
+        gates_in = nn.Dense(4 * self.lstm_size, name="lstm_in", kernel_init=input_init)(features)
         gates_in = gates_in.reshape(t, b, -1)
-        w_hh = self.param("lstm_hh", orthogonal(), (self.lstm_size, 4 * self.lstm_size))
+        w_hh = self.param("lstm_hh", gatewise_orthogonal if jaxued else orthogonal(),
+                          (self.lstm_size, 4 * self.lstm_size))
         hidden, carry = lstm_recurrence(gates_in, w_hh, resets, carry)
         hidden = hidden.reshape(t * b, self.lstm_size)
 
         def dense(features, name, gain):
             return nn.Dense(features, name=name, kernel_init=orthogonal(gain))
 
-        actor = nn.tanh(dense(self.head_size, "actor_hidden", HIDDEN_GAIN)(hidden))
+        activation = ACTIVATIONS[self.head_activation]
+        hidden_gain = JAXUED_HIDDEN_GAIN if jaxued else HIDDEN_GAIN
+        actor = activation(dense(self.head_size, "actor_hidden", hidden_gain)(hidden))
         logits = dense(self.num_actions, "actor_out", POLICY_GAIN)(actor)
-        critic = nn.tanh(dense(self.head_size, "critic_hidden", HIDDEN_GAIN)(hidden))
+        critic = activation(dense(self.head_size, "critic_hidden", hidden_gain)(hidden))
         values = dense(1, "critic_out", VALUE_GAIN)(critic)
         return distrax.Categorical(logits=logits.reshape(t, b, -1)), values.reshape(t, b), carry
 
@@ -171,6 +197,11 @@ class StudentConfig:
     direction_embedding: int = 5
     lstm_size: int = 256
     head_size: int = 32
+    init: Literal["paired", "jaxued"] = "paired"
+    """how the layers start: ucl-dark/paired's initialisers, or JaxUED's maze scripts'
+    (flax's defaults for the convolution and the LSTM, orthogonal gain 2 hidden layers)"""
+    head_activation: Literal["tanh", "relu"] = "tanh"
+    """the activation between each head's two layers: ucl-dark/paired's tanh or JaxUED's ReLU"""
 
 
 class StudentNet(nn.Module):
@@ -187,17 +218,25 @@ class StudentNet(nn.Module):
     direction_embedding: int = 5
     lstm_size: int = 256
     head_size: int = 32
+    initialisers: str = "paired"
+    head_activation: str = "tanh"
 
     @nn.compact
     def __call__(self, obs: Observation, resets: jax.Array, carry: Optional[LSTMCarry] = None):
+        jaxued = self.initialisers == "jaxued"
         image = scaled_image(obs.image)
-        features = PatchConv(self.conv_filters, kernel_init=CONV_INIT, name="conv")(image)
+        conv_init = nn.initializers.lecun_normal() if jaxued else CONV_INIT
+        features = PatchConv(self.conv_filters, kernel_init=conv_init, name="conv")(image)
         features = nn.relu(features).reshape(image.shape[0], -1)
         direction = jax.nn.one_hot(_flat_steps(obs.agent_dir), NUM_DIRECTIONS)
-        direction = torch_default_dense(self.direction_embedding, NUM_DIRECTIONS,
-                                        "direction")(direction)
-        inputs = jnp.concatenate([features, direction], axis=-1)
+        if jaxued:
+            embed = nn.Dense(self.direction_embedding, name="direction",
+                             kernel_init=orthogonal(JAXUED_EMBEDDING_GAIN))
+        else:
+            embed = torch_default_dense(self.direction_embedding, NUM_DIRECTIONS, "direction")
+        inputs = jnp.concatenate([features, embed(direction)], axis=-1)
         return RecurrentActorCritic(self.num_actions, self.lstm_size, self.head_size,
+                                    self.initialisers, self.head_activation,
                                     name="core")(inputs, resets, carry)
 
     def initial_carry(self, batch: int) -> LSTMCarry:
@@ -207,7 +246,9 @@ class StudentNet(nn.Module):
 def make_student(config: StudentConfig) -> StudentNet:
     return StudentNet(conv_filters=config.conv_filters,
                       direction_embedding=config.direction_embedding,
-                      lstm_size=config.lstm_size, head_size=config.head_size)
+                      lstm_size=config.lstm_size, head_size=config.head_size,
+                      initialisers=config.init,
+                      head_activation=config.head_activation)
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,8 @@ from zone.learners.sac import SACConfig
 from zone.learners.trpo import TRPOConfig
 from zone.nets.maze import StudentConfig
 from zone.run import validate
-from zone.run.presets import (PRESET_ALGO_SETTINGS, PRESET_WORLD_SETTINGS, PRESETS,
-                              REFERENCE_ALGO_SETTINGS, REFERENCE_WORLD_SETTINGS)
+from zone.run.presets import (PRESET_ALGO_SETTINGS, PRESET_ALGOS, PRESET_WORLD_SETTINGS,
+                              PRESETS, REFERENCE_ALGO_SETTINGS, REFERENCE_WORLD_SETTINGS)
 from zone.teachers.domain_gan import DomainGANConfig
 from zone.teachers.dr import DRConfig
 from zone.teachers.goal_sac import GoalTeacherConfig
@@ -245,6 +245,9 @@ class TrainConfig:
                                                  and self.uses_grad):
             raise ValueError("--grad.signal update applies to GRAD with PAIRED's teacher on the "
                              "maze (--algo paired --zone grad|reject+grad, or --algo grad-only)")
+        if self.dr.continue_episodes and not (self.algo == "dr" and self.dr.new_level_per_episode):
+            raise ValueError("--dr.continue-episodes carries DR's episodes across updates: it "
+                             "needs --algo dr and --dr.new-level-per-episode (JaxUED's DR)")
         if self.uses_reject and self.criterion is None:
             raise ValueError("--zone reject scores each level by the episodes played on it, but with "
                              "--dr.new-level-per-episode every episode is on a new level; add "
@@ -344,6 +347,9 @@ def preset_changes(name: str, algo: str = "dr", world: Optional[str] = None) -> 
     for it and the preset's for it after those (a later one wins)."""
     if name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+    if algo not in PRESET_ALGOS.get(name, (algo,)):
+        raise ValueError(f"--preset {name} is written for --algo {', '.join(PRESET_ALGOS[name])}, "
+                         f"not {algo}")
     world_changes = {} if world is None else merge(
         {"world": world}, REFERENCE_WORLD_SETTINGS.get(world, {}),
         PRESET_WORLD_SETTINGS.get((name, world), {}))

@@ -79,7 +79,8 @@ def build_on_policy(config: TrainConfig):
     return Curriculum(maze_world(config), teacher, make_student(config.student), config.ppo,
                       config.num_levels, antagonist=teacher_info.antagonist,
                       zone=zone_settings(config), clip_regret=config.paired.clip_regret,
-                      new_level_per_episode=getattr(teacher, "new_level_per_episode", False))
+                      new_level_per_episode=getattr(teacher, "new_level_per_episode", False),
+                      continue_episodes=getattr(teacher, "continue_episodes", False))
 
 
 def build_goal_lists(config: TrainConfig):

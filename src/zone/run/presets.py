@@ -65,8 +65,31 @@ DOMAIN_REFERENCE = {"num_levels": 1, "rounds": 10_000, "eval": {"every": 10},
                     "checkpoint_every": 100, "images_every": 100, "grad": {"mode": "multiply"}}
 REFERENCE_WORLD_SETTINGS.update({name: DOMAIN_REFERENCE for name in GOAL_DOMAINS})
 
+# JaxUED's maze scripts (DramaCow/jaxued at 0f8f128, examples/maze_dr.py and maze_plr.py, read
+# setting by setting in experiments/reference/jaxued-settings.md): 32 levels x 256 steps, Adam
+# 1e-4 annealed linearly to 0 over 30,000 updates, GAE lambda 0.98, entropy 1e-3, the rollout's
+# end bootstrapped; its ActorCritic's initialisers and ReLU heads; levels from its generator
+# (walls with replacement, then the agent and the goal on free cells); evaluation every 250
+# updates on its eight mazes, 10 attempts each from the maze's own start direction, 250 steps.
+JAXUED_EVAL_MAZES = ("SixteenRooms", "SixteenRooms2", "Labyrinth", "LabyrinthFlipped",
+                     "Labyrinth2", "StandardMaze", "StandardMaze2", "StandardMaze3")
+JAXUED = {
+    "num_levels": 32,
+    "rounds": 30_000,
+    "dr": {"placement": "free-cells"},
+    "student": {"init": "jaxued", "head_activation": "relu"},
+    "ppo": {"learning_rate": 1e-4, "lr_schedule": "linear", "gae_lambda": 0.98,
+            "entropy_coef": 1e-3, "bootstrap_rollout_end": True},
+    "eval": {"mazes": JAXUED_EVAL_MAZES, "episodes": 10, "every": 250,
+             "start_direction": "maze", "max_steps": 250},
+}
+# The algorithms each preset is written for, where it is not every one (a preset read from one
+# reference's scripts says nothing of the algorithms they lack).
+PRESET_ALGOS: dict[str, tuple[str, ...]] = {"jaxued": ("dr", "plr", "robust-plr", "accel")}
+
 PRESETS: dict[str, dict] = {
     "paper": {},
+    "jaxued": JAXUED,
     # The paper's world (15x15 mazes, 25 random walls, 250-step episodes) with a student small
     # enough for 2 CPU cores: LSTM 64 instead of 256, 16 levels per update instead of 32, 3x the
     # learning rate and a little entropy; 5M steps; evaluation on five held-out mazes. PAIRED's
@@ -98,6 +121,9 @@ SFL_CPU = {"num_levels": 16, "dr": {"num_walls": 25}, "student": {"lstm_size": 6
 # which Robust PLR trains nothing).
 PLR_CPU = {"plr": {"capacity": 1000}}
 PRESET_ALGO_SETTINGS: dict[tuple[str, str], dict] = {
+    # JaxUED's DR runs its episodes on across updates (maze_dr.py keeps the env state, obs and
+    # LSTM state from one update to the next).
+    ("jaxued", "dr"): {"dr": {"continue_episodes": True}},
     ("cpu", "sfl"): SFL_CPU,
     ("cpu", "plr"): PLR_CPU,
     ("cpu", "robust-plr"): PLR_CPU,
