@@ -51,6 +51,18 @@ def test_stratified_bootstrap_keeps_tasks_apart():
     assert stats.stratified_bootstrap_ci(scores, statistic=np.mean) == (0.5, 0.5, 0.5)
 
 
+def test_the_difference_of_two_groups_and_its_interval():
+    # Constant groups: the difference is exact in every resample.
+    x, y = np.full((5, 2), 0.75), np.full((4, 2), 0.5)
+    assert stats.difference_ci(x, y) == (0.25, 0.25, 0.25)
+    # Each group resampled on its own: y's spread shows in the interval, and the interval
+    # holds the difference of the IQMs (by hand: IQM of [0, 1, 2, 3] is 1.5).
+    y = np.array([[0.0], [1.0], [2.0], [3.0]])
+    value, low, high = stats.difference_ci(np.full((3, 1), 2.0), y, samples=4000)
+    assert value == pytest.approx(0.5) and low < 0.0 < 0.5 < high
+    assert stats.difference_ci(np.full((3, 1), 2.0), y, samples=4000) == (value, low, high)
+
+
 SPEC = """
 preset = "cpu"
 seeds = "0:2"

@@ -4,7 +4,8 @@ statistical precipice" (the methods of the ``rliable`` library, written here wit
 - ``bootstrap_ci``: percentile bootstrap interval of the mean over seeds;
 - ``iqm``: interquartile mean (the mean of the middle 50% of scores);
 - ``stratified_bootstrap_ci``: an aggregate's interval, resampling seeds within each task;
-- ``probability_of_improvement``: P(X > Y) averaged over tasks, ties counting one half.
+- ``probability_of_improvement``: P(X > Y) averaged over tasks, ties counting one half;
+- ``difference_ci``: the difference of two groups' aggregates, each group resampled on its own.
 
 Every resampling takes an explicit seed, so a report is reproducible.
 """
@@ -78,3 +79,21 @@ def probability_of_improvement_ci(x, y, samples: int = BOOTSTRAP_SAMPLES,
     tail = (1 - confidence) / 2 * 100
     low, high = np.percentile(stats, [tail, 100 - tail])
     return probability_of_improvement(x, y), float(low), float(high)
+
+
+def difference_ci(x, y, statistic: Callable = iqm, samples: int = BOOTSTRAP_SAMPLES,
+                  confidence: float = CONFIDENCE, seed: int = 0) -> tuple[float, float, float]:
+    """(statistic(x) - statistic(y), low, high) for scores ``x`` (seeds_x, tasks) and ``y``
+    (seeds_y, tasks) of two independent groups: each resample draws each group's seeds with
+    replacement within every task, as ``stratified_bootstrap_ci`` does for one group."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    rng = np.random.default_rng(seed)
+    stats = np.empty(samples)
+    for i in range(samples):
+        rx = rng.integers(0, x.shape[0], size=x.shape)
+        ry = rng.integers(0, y.shape[0], size=y.shape)
+        stats[i] = (statistic(np.take_along_axis(x, rx, 0))
+                    - statistic(np.take_along_axis(y, ry, 0)))
+    tail = (1 - confidence) / 2 * 100
+    low, high = np.percentile(stats, [tail, 100 - tail])
+    return statistic(x) - statistic(y), float(low), float(high)
