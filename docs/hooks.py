@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import ast
 import contextlib
-import dataclasses
 import inspect
 import io
 import re
@@ -63,15 +62,12 @@ def _field_docs(cls) -> dict[str, str]:
     return docs
 
 
-def _leaves(cls, prefix: str = ""):
-    """(dotted path, type, help) of every leaf field of a config dataclass."""
-    hints, docs = typing.get_type_hints(cls), _field_docs(cls)
-    for field in dataclasses.fields(cls):
-        kind = hints[field.name]
-        if dataclasses.is_dataclass(kind):
-            yield from _leaves(kind, f"{prefix}{field.name}.")
-        else:
-            yield f"{prefix}{field.name}", kind, docs.get(field.name, "")
+def _field_doc(cls, path: str) -> str:
+    """The help text of the field at dotted ``path`` of the config dataclass ``cls``."""
+    *parents, name = path.split(".")
+    for part in parents:
+        cls = typing.get_type_hints(cls)[part]
+    return _field_docs(cls).get(name, "")
 
 
 def _type_name(kind) -> str:
@@ -94,12 +90,13 @@ def _value(config, path: str):
 
 def train_flags() -> str:
     from zone.run.config import TrainConfig, preset
-    from zone.run.validate import flag, rule_for
+    from zone.run.validate import fields, flag, rule_for
 
     paper, cpu = preset("paper"), preset("cpu")
     rows = ["| flag | type | default (`paper`) | `cpu` | allowed | what it is |",
             "|---|---|---|---|---|---|"]
-    for path, kind, doc in _leaves(TrainConfig):
+    for path, kind in fields(TrainConfig):
+        doc = _field_doc(TrainConfig, path)
         numeric = kind in (int, float) or typing.get_args(kind) and all(
             a in (int, float, type(None)) for a in typing.get_args(kind))
         allowed = ""
