@@ -173,23 +173,22 @@ class Curriculum:
 
         students = jax.vmap(new_student)(jax.random.split(student_key, self.num_students))
         teacher = self.teacher.init(teacher_key)
-        state = CurriculumState(students=students, teacher=teacher, key=run_key,
-                                update=jnp.zeros((), jnp.int32))
-        if self.continue_episodes:
-            # The first rollout's start: K proposed levels, every episode starting.
-            propose_key, reset_key = jax.random.split(jax.random.fold_in(run_key, 1))
-            levels, _ = self.teacher.propose(propose_key, teacher, self.num_levels)
-            obs, world = jax.vmap(self.env.reset_to_level)(
-                jax.random.split(reset_key, self.num_levels), levels)
-            start = rollout.RolloutEnd(obs=obs, state=world,
-                                       resets=jnp.ones((self.num_levels,), jnp.bool_),
-                                       carry=self.net.initial_carry(self.num_levels),
-                                       value=jnp.zeros((self.num_levels,), jnp.float32))
-            episodes = jax.tree_util.tree_map(
-                lambda x: jnp.broadcast_to(x, (self.num_students,) + x.shape), start)
-            state = ContinuingState(students=students, teacher=teacher, key=run_key,
-                                    update=state.update, episodes=episodes)
-        return state
+        fields = dict(students=students, teacher=teacher, key=run_key,
+                      update=jnp.zeros((), jnp.int32))
+        if not self.continue_episodes:
+            return CurriculumState(**fields)
+        # The first rollout's start: K proposed levels, every episode starting.
+        propose_key, reset_key = jax.random.split(jax.random.fold_in(run_key, 1))
+        levels, _ = self.teacher.propose(propose_key, teacher, self.num_levels)
+        obs, world = jax.vmap(self.env.reset_to_level)(
+            jax.random.split(reset_key, self.num_levels), levels)
+        start = rollout.RolloutEnd(obs=obs, state=world,
+                                   resets=jnp.ones((self.num_levels,), jnp.bool_),
+                                   carry=self.net.initial_carry(self.num_levels),
+                                   value=jnp.zeros((self.num_levels,), jnp.float32))
+        episodes = jax.tree_util.tree_map(
+            lambda x: jnp.broadcast_to(x, (self.num_students,) + x.shape), start)
+        return ContinuingState(**fields, episodes=episodes)
 
     def update(self, state: CurriculumState) -> tuple[CurriculumState, dict, Any]:
         """One round of Algorithm 1. Returns the new state, scalar metrics, and the levels."""

@@ -69,16 +69,7 @@ def probability_of_improvement(x, y) -> float:
 def probability_of_improvement_ci(x, y, samples: int = BOOTSTRAP_SAMPLES,
                                   confidence: float = CONFIDENCE, seed: int = 0):
     """(P(X > Y), low, high), resampling the seeds of both within each task."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    rng = np.random.default_rng(seed)
-    stats = np.empty(samples)
-    for i in range(samples):
-        rx = rng.integers(0, x.shape[0], size=x.shape)
-        ry = rng.integers(0, y.shape[0], size=y.shape)
-        stats[i] = probability_of_improvement(np.take_along_axis(x, rx, 0), np.take_along_axis(y, ry, 0))
-    tail = (1 - confidence) / 2 * 100
-    low, high = np.percentile(stats, [tail, 100 - tail])
-    return probability_of_improvement(x, y), float(low), float(high)
+    return _two_group_ci(probability_of_improvement, x, y, samples, confidence, seed)
 
 
 def difference_ci(x, y, statistic: Callable = iqm, samples: int = BOOTSTRAP_SAMPLES,
@@ -86,14 +77,21 @@ def difference_ci(x, y, statistic: Callable = iqm, samples: int = BOOTSTRAP_SAMP
     """(statistic(x) - statistic(y), low, high) for scores ``x`` (seeds_x, tasks) and ``y``
     (seeds_y, tasks) of two independent groups: each resample draws each group's seeds with
     replacement within every task, as ``stratified_bootstrap_ci`` does for one group."""
+    return _two_group_ci(lambda a, b: statistic(a) - statistic(b), x, y, samples, confidence,
+                         seed)
+
+
+def _two_group_ci(compare: Callable, x, y, samples: int, confidence: float, seed: int
+                  ) -> tuple[float, float, float]:
+    """(compare(x, y), low, high): the percentile interval of ``compare`` over resamples that
+    draw each group's seeds with replacement within every task."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     rng = np.random.default_rng(seed)
     stats = np.empty(samples)
     for i in range(samples):
         rx = rng.integers(0, x.shape[0], size=x.shape)
         ry = rng.integers(0, y.shape[0], size=y.shape)
-        stats[i] = (statistic(np.take_along_axis(x, rx, 0))
-                    - statistic(np.take_along_axis(y, ry, 0)))
+        stats[i] = compare(np.take_along_axis(x, rx, 0), np.take_along_axis(y, ry, 0))
     tail = (1 - confidence) / 2 * 100
     low, high = np.percentile(stats, [tail, 100 - tail])
-    return statistic(x) - statistic(y), float(low), float(high)
+    return float(compare(x, y)), float(low), float(high)
