@@ -9,7 +9,7 @@ run, interleaved as the plan orders them (for each algorithm, for each seed: zon
 Python. Each run writes its own folder, ``OUT/<zone|jaxued>/<algo>/seed_<n>``, and a ``DONE``
 file when it ends; a rerun of this command skips finished runs, resumes a zone run from its
 checkpoint and runs an unfinished JaxUED run again from the start (its scripts do not resume).
-Each finished run's wall time is in ``OUT/wall_times.jsonl``. On a GPU, the same command with
+Each finished run's wall time, CPU time and start (UTC) are in ``OUT/wall_times.jsonl``. On a GPU, the same command with
 ``--updates 30000 --eval-every 250`` is the scripts' own length. ``report.py collect`` then
 copies the finished runs' logs into ``experiments/reference/logs/``, and ``report.py report``
 prints the tables and verdicts and draws the figure from them.
@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import time
@@ -54,15 +55,25 @@ def run(command: list[str], run_dir: Path, env: dict, times: Path, label: str) -
         return
     run_dir.mkdir(parents=True, exist_ok=True)
     print(f"{label}: {' '.join(command)}", flush=True)
-    started = time.time()
+    started, cpu_before = time.time(), _children_cpu_seconds()
     with open(run_dir / "output.log", "a") as log:
         result = subprocess.run(command, env=env, stdout=log, stderr=subprocess.STDOUT)
     if result.returncode != 0:
         raise SystemExit(f"{label} failed (exit {result.returncode}): see {run_dir / 'output.log'}")
     seconds = time.time() - started
+    cpu_seconds = _children_cpu_seconds() - cpu_before
     (run_dir / "DONE").write_text(f"{seconds:.1f}\n")
+    record = {"run": label, "seconds": round(seconds, 1), "cpu_seconds": round(cpu_seconds, 1),
+              "started_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(started))}
     with open(times, "a") as f:
-        f.write(json.dumps({"run": label, "seconds": round(seconds, 1)}) + "\n")
+        f.write(json.dumps(record) + "\n")
+
+
+def _children_cpu_seconds() -> float:
+    """CPU time (user + system) of the finished child processes: unlike the wall time, it barely
+    moves when the machine is shared, so runs made beside other work stay comparable."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
 
 
 def main(argv: list[str] | None = None) -> None:
