@@ -11,6 +11,8 @@ import subprocess
 import numpy as np
 import pytest
 
+import variants
+
 from zone.report.build import build_report
 from zone.report.html import data_uri
 from zone.report.runs import Group, Run, find_runs, group_runs
@@ -20,7 +22,6 @@ from zone.run import config as config_lib
 from zone.run.config import preset, replace_nested
 from zone.run.train import Trainer
 
-HORIZON = 12
 VARIANTS = (("paired", "none"), ("paired", "reject+grad"))
 SEEDS = (0, 1)
 FIGURES = ("ood_success", "return_success", "in_success", "zone")
@@ -29,15 +30,9 @@ FINAL = next(iter(SCORES))       # the score tables' row of each seed's final ev
 
 
 def tiny(algo: str, zone: str):
-    """A run of 4 rounds of 2 goals, horizon 12, tiny networks, evaluated every 2 rounds."""
-    return replace_nested(preset("paper", algo, "point-mass"), {
-        "zone": zone, "num_levels": 2, "rounds": 4,
-        "domains": {"horizon": HORIZON, "eval_episodes": 2},
-        "sac": {"hidden": (16, 16), "batch_size": 8, "replay_capacity": 400,
-                "num_seed_steps": 10},
-        "goal_teacher": {"sac": {"hidden": (16, 16), "batch_size": 4}, "buffer_capacity": 50,
-                         "updates_per_round": 3},
-        "eval": {"every": 2}, "checkpoint_every": 2, "images_every": 2, "tensorboard": False})
+    """The suite's tiny point-mass run of the variant, 4 rounds, evaluated every 2
+    (``variants.tiny``: the programs test_domain_curriculum's runs compile)."""
+    return variants.tiny(variants.Variant(algo, "point-mass", zone), 4)
 
 
 @pytest.fixture(scope="module")

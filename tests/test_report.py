@@ -9,6 +9,8 @@ import sys
 import numpy as np
 import pytest
 
+from test_sweep import TINY
+
 from zone.report import stats
 
 
@@ -63,32 +65,11 @@ def test_the_difference_of_two_groups_and_its_interval():
     assert stats.difference_ci(np.full((3, 1), 2.0), y, samples=4000) == (value, low, high)
 
 
-SPEC = """
-preset = "cpu"
-seeds = "0:2"
-cells = [{algo = "paired", zone = ["none", "reject+grad"]}]
-[overrides]
-total_steps = 512
-num_levels = 4
-"ppo.num_steps" = 16
-"ppo.epochs" = 1
-"paired.ppo.epochs" = 1
-"maze.height" = 5
-"maze.width" = 5
-"maze.max_steps" = 12
-"paired.num_walls" = 3
-"paired.noise_dim" = 4
-"paired.net.conv_filters" = 4
-"paired.net.lstm_size" = 8
-"paired.net.head_size" = 8
-"student.lstm_size" = 8
-"eval.mazes" = ["TrivialMaze", "TrivialMaze2"]
-"eval.episodes" = 2
-"eval.every" = 4
-checkpoint_every = 8
-images_every = 4
-tensorboard = false
-"""
+# test_sweep's tiny DR and DR+REJECT sweep (the same programs, compiled once in a cold suite),
+# held out on two mazes: every part of the maze page, DR+REJECT's rejection rate in the ZONE
+# figure. The page's grad-norm panel and PAIRED's variant names are test_report_tables.py's.
+SPEC = TINY.replace('"eval.mazes" = ["TrivialMaze"]', '"eval.mazes" = ["TrivialMaze", "TrivialMaze2"]')
+assert SPEC != TINY
 
 
 @pytest.fixture(scope="module")
@@ -111,7 +92,7 @@ def test_report_holds_every_part(report):
     sources = re.findall(r'<img src="([^"]+)"', page)
     assert sources and all(s.startswith("data:image/") for s in sources)
     assert sum(s.startswith("data:image/gif") for s in sources) == 2 * 2   # 2 variants x 2 mazes
-    for text in ("Final held-out solve rate", "IQM", "over paired", "paired+reject+grad", "commit"):
+    for text in ("Final held-out solve rate", "IQM", "over dr", "dr+reject", "commit"):
         assert text in page
     # Every run's config is on the page.
     assert page.count("<summary>config</summary>") == 4

@@ -41,10 +41,14 @@ def assert_rows_close(a, b):
                 np.testing.assert_allclose(x[k], y[k], rtol=1e-4, atol=1e-5, err_msg=k)
 
 
-# PAIRED+REJECT+GRAD holds DR+REJECT's case (a vmapped REJECT refill) and more, so DR's waits for
-# `-m slow` (the suite's budget).
-@pytest.mark.parametrize("algo,zone", [pytest.param("dr", "reject", marks=pytest.mark.slow),
-                                       ("paired", "reject+grad")])
+# DR+REJECT holds a vmapped REJECT refill, the case most likely to break under vmap, and its
+# two-seed program is the one the tests below share (VMAPPED); PAIRED+REJECT+GRAD's two-seed
+# program is a large compile of its own, so it waits for `-m slow` (the suite's budget).
+VMAPPED = ("dr", "reject")
+
+
+@pytest.mark.parametrize("algo,zone", [VMAPPED,
+                                       pytest.param("paired", "reject+grad", marks=pytest.mark.slow)])
 def test_each_seed_matches_the_seed_run_alone(tmp_path, algo, zone):
     config = tiny(algo, zone)
     Trainer(config, tmp_path / "together", progress=False, seeds=(3, 5)).run()
@@ -94,16 +98,16 @@ def test_the_eager_initialisation_is_the_jitted_one_bit_for_bit(tmp_path):
 
 
 def test_resumed_seeds_continue_and_disagreeing_checkpoints_are_refused(tmp_path):
-    config = tiny("dr")
+    config = tiny(*VMAPPED)
     Trainer(config, tmp_path / "full", progress=False, seeds=(0, 1)).run()
-    half = tiny("dr", updates=2)
+    half = tiny(*VMAPPED, updates=2)
     Trainer(half, tmp_path / "split", progress=False, seeds=(0, 1)).run()
     Trainer(config, tmp_path / "split", resume=True, progress=False, seeds=(0, 1)).run()
     for seed in (0, 1):
         assert_rows_close(rows_of(seed_dir(tmp_path / "split", seed)),
                           rows_of(seed_dir(tmp_path / "full", seed)))
     # Seed 1 moves on alone: the pair no longer agrees, and resuming them together says so.
-    longer = replace_nested(tiny("dr", updates=UPDATES + 2), {"seed": 1})
+    longer = replace_nested(tiny(*VMAPPED, updates=UPDATES + 2), {"seed": 1})
     Trainer(longer, seed_dir(tmp_path / "split", 1), resume=True, progress=False).run()
     with pytest.raises(CheckpointError, match="disagree"):
         Trainer(config, tmp_path / "split", resume=True, progress=False, seeds=(0, 1))
@@ -121,7 +125,7 @@ def test_parse_seeds():
 def test_wandb_offline_logs_every_seed_without_a_network(tmp_path, monkeypatch):
     monkeypatch.setenv("WANDB_MODE", "offline")
     monkeypatch.setenv("WANDB_SILENT", "true")
-    config = replace_nested(tiny("dr"), {"wandb": True})
+    config = replace_nested(tiny(*VMAPPED), {"wandb": True})
     Trainer(config, tmp_path / "run", progress=False, seeds=(0, 1)).run()
     for seed in (0, 1):
         runs = list((seed_dir(tmp_path / "run", seed) / "wandb").glob("offline-run-*"))

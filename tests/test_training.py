@@ -54,6 +54,10 @@ def test_run_directory_layout(reference_run):
     rows = MetricsLog(reference_run / "metrics.jsonl").read()
     for key in ("update", "env_steps", "sps", "student/episodes"):
         assert key in rows[0]
+    # DR drawing a new level per episode plays no level twice: no criterion is evaluated, and
+    # no teacher learns (nor is paid).
+    for key in ("zone/rejection_rate", "zone/grad_norm_mean", "teacher/regret", "teacher/reward"):
+        assert all(key not in r for r in rows), key
     # A return is logged where an episode finished, and left out where none did.
     assert any("student/return" in r for r in rows)
     for r in rows:

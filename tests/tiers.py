@@ -35,13 +35,13 @@ MOVED: dict[str, str] = {
         "the loops' resume tests above, each of which restores a state after updates",
     # -- seeds in one program -------------------------------------------------------------------
     "test_seed_independence.py::test_a_seed_logs_the_same_bits_whichever_seed_shares_its_program":
-        "test_seeds.py::test_each_seed_matches_the_seed_run_alone[paired-reject+grad] (a seed "
+        "test_seeds.py::test_each_seed_matches_the_seed_run_alone[dr-reject] (a seed "
         "that matches its run alone cannot depend on the seeds beside it)",
     "test_goal_curriculum.py::test_each_seed_matches_the_seed_run_alone":
-        "test_seeds.py::test_each_seed_matches_the_seed_run_alone[paired-reject+grad] (the same "
+        "test_seeds.py::test_each_seed_matches_the_seed_run_alone[dr-reject] (the same "
         "vmapped trainer)",
     "test_domain_curriculum.py::test_seeds_in_one_program_match_the_seeds_trained_alone":
-        "test_seeds.py::test_each_seed_matches_the_seed_run_alone[paired-reject+grad] (the same "
+        "test_seeds.py::test_each_seed_matches_the_seed_run_alone[dr-reject] (the same "
         "vmapped trainer)",
     "test_seeds.py::test_each_seed_directory_is_a_single_seed_run":
         "test_seeds.py::test_resumed_seeds_continue_and_disagreeing_checkpoints_are_refused "
@@ -68,6 +68,10 @@ MOVED: dict[str, str] = {
     "[sfl-reject+grad]":
         "[sfl-none] and [robust-plr-reject+grad] of the same test (SFL's loop; REJECT and GRAD "
         "on a replay teacher)",
+    "test_paired.py::test_variant_end_to_end[dr+none]":
+        "test_training.py's reference run (DR drawing a new level per episode, 200 updates through "
+        "the command line, its rows read by test_run_directory_layout) and test_report.py's DR "
+        "sweep",
     "test_paired.py::test_variant_end_to_end[paired+none]":
         "test_resume_every_loop.py::test_sigterm_then_sigkill_and_the_printed_command_resumes"
         "[paired-maze-reject+grad] (PAIRED's whole run, through the command line)",
