@@ -274,10 +274,21 @@ def test_ppo_replays_a_continued_rollout_from_its_carried_state():
     assert float(np.abs(np.asarray(zeroed["approx_kl"])).max()) > 1e-4
 
 
-def test_a_run_that_continues_its_episodes_resumes_to_the_same_numbers(tmp_path):
+# The linear schedule applies to every PPO learner; PAIRED's case (both students and its teacher
+# annealed) runs the same optimiser state through a checkpoint, so it waits for `-m slow`.
+RESUMED_WITH_THE_SCHEDULE = {
+    "dr-continuing": ("dr", {"dr": {"continue_episodes": True}, "ppo": {"lr_schedule": "linear"}}),
+    "paired-linear": ("paired", {"ppo": {"lr_schedule": "linear"},
+                                 "paired": {"ppo": {"lr_schedule": "linear"}}}),
+}
+
+
+@pytest.mark.parametrize("case", [
+    "dr-continuing", pytest.param("paired-linear", marks=pytest.mark.slow)])
+def test_a_run_that_continues_its_episodes_resumes_to_the_same_numbers(tmp_path, case):
     """JaxUED's DR through the trainer: episodes carried across updates and the learning rate
     annealed over the run's own length, stopped after 2 of 4 updates (as SIGTERM stops it) and
-    resumed to the numbers of the run never stopped."""
+    resumed to the numbers of the run never stopped; and PAIRED with every learner annealed."""
     from variants import Variant, rows_of, tiny
     from zone.run.train import RunInterrupted, Trainer
 
@@ -291,12 +302,15 @@ def test_a_run_that_continues_its_episodes_resumes_to_the_same_numbers(tmp_path)
         def signal_name(self):
             return "SIGTERM" if int(self.trainer.state.update) >= 2 else None
 
-    config = tiny(Variant("dr", "maze", "none"), 4, dr={"continue_episodes": True},
-                  ppo={"lr_schedule": "linear"})
+    algo, changes = RESUMED_WITH_THE_SCHEDULE[case]
+    config = tiny(Variant(algo, "maze", "none"), 4, **changes)
     whole = Trainer(config, tmp_path / "whole", progress=False)
     assert whole.curriculum.learner.config.anneal_updates == 4
+    if algo == "paired":
+        assert whole.curriculum.teacher.config.ppo.anneal_updates == 4
     whole.run()
-    assert int(np.asarray(whole.state.episodes.state.time).max()) > 0   # carried mid-episode
+    if case == "dr-continuing":
+        assert int(np.asarray(whole.state.episodes.state.time).max()) > 0   # carried mid-episode
     stopped = Trainer(config, tmp_path / "stopped", progress=False)
     with pytest.raises(RunInterrupted):
         stopped._train(StopAfterTwo(stopped))
@@ -315,3 +329,18 @@ def test_continuing_episodes_is_refused_where_it_has_no_meaning():
         with pytest.raises(ValueError, match="--dr.continue-episodes"):
             replace_nested(TrainConfig(), {"dr": {"continue_episodes": True}, **changes}
                            if "dr" not in changes else changes)
+    # GRAD's per-task norms replay a task from its episode's start, which continuing episodes
+    # do not keep: the diagnostics are refused rather than computed on another batch.
+    with pytest.raises(ValueError, match="--grad.log-norms on"):
+        replace_nested(TrainConfig(), {"dr": {"continue_episodes": True},
+                                       "grad": {"log_norms": "on"}})
+    assert not replace_nested(TrainConfig(), {"dr": {"continue_episodes": True}}).logs_grad_norms
+
+
+def test_the_linear_schedule_is_refused_where_an_update_holds_several_ppo_updates():
+    from zone.run.config import preset, replace_nested
+
+    goals = preset("paper", "goalgan", "point-umaze")
+    with pytest.raises(ValueError, match="--ppo.lr-schedule linear"):
+        replace_nested(goals, {"goals": {"learner": "ppo"}, "ppo": {"lr_schedule": "linear"}})
+    assert replace_nested(goals, {"goals": {"learner": "ppo"}}).ppo.lr_schedule == "constant"

@@ -151,6 +151,9 @@ class Curriculum:
         if continue_episodes and (antagonist or zone.reject or not new_level_per_episode):
             raise ValueError("continue_episodes runs one student with a new level per episode "
                              "and no REJECT")
+        if continue_episodes and zone.needs_task_norms:
+            raise ValueError("continue_episodes keeps no episode starts to score GRAD's per-task "
+                             "norms from")
         self.env, self.teacher, self.net = env, teacher, net
         self.ppo_config, self.num_levels = ppo_config, num_levels
         self.learner = ppo.PPOLearner(net.apply, ppo_config)

@@ -248,6 +248,17 @@ class TrainConfig:
         if self.dr.continue_episodes and not (self.algo == "dr" and self.dr.new_level_per_episode):
             raise ValueError("--dr.continue-episodes carries DR's episodes across updates: it "
                              "needs --algo dr and --dr.new-level-per-episode (JaxUED's DR)")
+        if self.ppo.lr_schedule == "linear" and self.loop != "on_policy":
+            # The schedule counts one PPO update per update of the run; a goal list's round
+            # holds several (--goals.student-iterations), which would anneal past zero.
+            raise ValueError("--ppo.lr-schedule linear anneals over the maze's updates (one PPO "
+                             "update each); the goal worlds' rounds are not counted that way")
+        if self.dr.continue_episodes and self.logs_grad_norms:
+            # The per-task norms would replay each rollout from a zero LSTM state, not the
+            # carried one the student trains from: numbers that measure another batch.
+            raise ValueError("--grad.log-norms on replays each task from the start of its "
+                             "episode, which --dr.continue-episodes does not keep: use one or "
+                             "the other")
         if self.uses_reject and self.criterion is None:
             raise ValueError("--zone reject scores each level by the episodes played on it, but with "
                              "--dr.new-level-per-episode every episode is on a new level; add "
