@@ -196,8 +196,10 @@ def test_the_gradient_norms_ignore_steps_after_an_episode_ended():
     garbage = jnp.where(episodes.alive[..., None], episodes.transitions.obs, 1e3)
     changed = dataclasses.replace(episodes, transitions=dataclasses.replace(
         episodes.transitions, obs=garbage))
-    norms = cur.grad_norms(jax.random.PRNGKey(2), student, episodes)
-    np.testing.assert_allclose(norms, cur.grad_norms(jax.random.PRNGKey(2), student, changed),
+    # Jitted: run eagerly, the per-goal gradients' every operation compiles on its own.
+    grad_norms = jax.jit(cur.grad_norms)
+    norms = grad_norms(jax.random.PRNGKey(2), student, episodes)
+    np.testing.assert_allclose(norms, grad_norms(jax.random.PRNGKey(2), student, changed),
                                rtol=1e-5)
     assert np.all(np.asarray(norms) > 0)
 
