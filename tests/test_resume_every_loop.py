@@ -1,30 +1,39 @@
 """Every variant the command line offers resumes after a kill: started with ``zone train``,
-killed (SIGKILL after an update's metrics row and before its checkpoint, so the log runs past
-the last checkpoint) and continued with the same command plus ``--resume``, it ends with the
+stopped dead after an update's metrics row and before its checkpoint (so the log runs past the
+last checkpoint) and continued with the same command plus ``--resume``, it ends with the
 metrics of the run never interrupted, line for line, timing aside.
 
-The default tier runs one variant of each kind of loop: on the maze, PAIRED's and GRAD-only's
-runs through a stop by SIGTERM (continued with the command zone prints) and then a SIGKILL of
-the resumed run; the exhaustive tier (``-m slow``) runs every variant (``variants.VARIANTS``: each
-algorithm, world and ZONE variant of the teacher table)."""
+Real signals, in fresh processes, on the maze: PAIRED+REJECT+GRAD (the default tier) and GRAD-only
+(``-m slow``), stopped by SIGTERM, continued with the command zone prints, then killed by SIGKILL
+and resumed again. Every variant (``variants.VARIANTS``: each algorithm, world and ZONE variant
+of the teacher table; ``-m slow``) runs the same command line in the test's own process and
+dies at the same moment: an exception that nothing in zone handles, raised where SIGKILL lands,
+so the run's files are left as a killed process leaves them (what happens to the process itself
+is the signal tests' subject), and each variant's programs compile once, not in three
+processes."""
 
 import signal
 
+import jax
 import pytest
 
 from variants import VARIANTS, Variant, cli_flags, printed_resume_command, rows_of, tiny, \
     train_until, zone_train
+from zone import cli
+from zone.run import files
 from zone.run.files import CHECKPOINT_NAME, read_checkpoint_header
 from zone.run.train import Trainer
 
 UPDATES = 6   # a checkpoint every 2 updates, one update per chunk (variants.EVERY_RUN)
 QUIET = ("--no-progress", "--no-gifs")
-# The maze's PPO loop is in the default tier through THROUGH_BOTH_FAULTS below.
-DEFAULT_TIER = {"goalgan-point-umaze-none", "paired-point-mass-reject+grad",
-                "goalgan-point-mass-reject"}
-# Through both faults, one after the other, in the default tier: the paper's main experiment,
+# Through both real faults, one after the other: the paper's main experiment (the default tier),
 # and GRAD-only, whose teacher is PAIRED's.
 THROUGH_BOTH_FAULTS = (Variant("paired", "maze", "reject+grad"), Variant("grad-only", "maze", "none"))
+
+
+class Died(BaseException):
+    """SIGKILL in the test's own process: the run stops where it is and nothing in zone
+    handles it (a ``BaseException``, as the signal would be if it could be caught)."""
 
 
 def uninterrupted(variant: Variant, run_dir) -> list[dict]:
@@ -49,15 +58,43 @@ def kill_then_resume(args: list[str], run_dir, rows: int) -> None:
     assert resumed.returncode == 0, resumed.stderr
 
 
-@pytest.mark.parametrize("variant", [
-    pytest.param(v, id=v.id, marks=() if v.id in DEFAULT_TIER else pytest.mark.slow)
-    for v in VARIANTS])
-def test_a_killed_run_resumes_to_the_uninterrupted_metrics(variant, tmp_path):
+def die_in_process_then_resume(monkeypatch, args: list[str], run_dir, rows: int) -> None:
+    """``zone train ARGS`` in this process, dead the moment its log holds ``rows`` rows (after
+    that update's row, before its checkpoint: the moment ``kill_at.py`` sends SIGKILL), then the
+    same command plus ``--resume`` to the end."""
+    append = files.MetricsLog.append
+
+    def append_then_die(log, new_rows):
+        append(log, new_rows)
+        if log.path.name == files.METRICS_NAME and len(log.read()) >= rows:
+            raise Died
+
+    with monkeypatch.context() as patched:
+        patched.setattr(files.MetricsLog, "append", append_then_die)
+        with pytest.raises(Died):
+            cli.main(["train", *args])
+    assert len(rows_of(run_dir)) == rows
+    assert 1 <= checkpoint_update(run_dir) < rows
+    assert cli.main(["train", *args, "--resume"]) == 0
+
+
+@pytest.fixture
+def fresh_programs():
+    """Each variant's programs let go after its test: one file holds every variant's, more
+    than a process can keep mapped (conftest.py)."""
+    yield
+    jax.clear_caches()
+
+
+@pytest.mark.parametrize("variant", [pytest.param(v, id=v.id) for v in VARIANTS])
+def test_a_killed_run_resumes_to_the_uninterrupted_metrics(variant, tmp_path, monkeypatch,
+                                                           fresh_programs):
     reference = uninterrupted(variant, tmp_path / "uninterrupted")
     assert len(reference) == UPDATES
     run_dir = tmp_path / "killed"
-    kill_then_resume([*cli_flags(tiny(variant, UPDATES)), "--run-dir", str(run_dir), *QUIET],
-                     run_dir, rows=3)
+    die_in_process_then_resume(
+        monkeypatch, [*cli_flags(tiny(variant, UPDATES)), "--run-dir", str(run_dir), *QUIET],
+        run_dir, rows=3)
     assert rows_of(run_dir) == reference
 
 
