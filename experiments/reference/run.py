@@ -9,8 +9,8 @@ run, interleaved as the plan orders them (for each algorithm, for each seed: zon
 Python. Each run writes its own folder, ``OUT/<zone|jaxued>/<algo>/seed_<n>``, and a ``DONE``
 file when it ends; a rerun of this command skips finished runs, resumes a zone run from its
 checkpoint and runs an unfinished JaxUED run again from the start (its scripts do not resume).
-Each finished run's wall time, CPU time and start (UTC) are in ``OUT/wall_times.jsonl``. On a GPU, the same command with
-``--updates 30000 --eval-every 250`` is the scripts' own length. ``report.py collect`` then
+Each finished run's wall time, CPU time and start (UTC) are in ``OUT/wall_times.jsonl``. On a
+GPU, the same command with ``--updates 30000 --eval-every 250`` is the scripts' own length. ``report.py collect`` then
 copies the finished runs' logs into ``experiments/reference/logs/``, and ``report.py report``
 prints the tables and verdicts and draws the figure from them.
 """
