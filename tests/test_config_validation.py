@@ -17,11 +17,11 @@ FIELDS = list(validate.fields(TrainConfig))
 # Each parse of the command line takes about 0.3 s here (tyro re-reads every config class's
 # source for its help text on every call), so the command line gets one value per kind of
 # mistake; every value reaches the same check (``TrainConfig.__post_init__``), and the
-# sweep-spec test below takes all of them.
+# sweep-spec test below takes all of them (the rest of each field's in the exhaustive tier).
 CLI_VALUES_PER_KIND = 1
 # The default tier parses the command line for the first field of each type (each type's parser
-# and check once); the exhaustive tier for every field. Every field's every value is refused in
-# the default tier through the sweep spec's test, which reaches the same check without tyro.
+# and check once); the exhaustive tier for every field. Every field is refused in the default
+# tier through the sweep spec's test, which reaches the same check without tyro.
 FIRST_OF_EACH_TYPE = {next(p for p, k in FIELDS if repr(k) == repr(kind)) for _, kind in FIELDS}
 
 
@@ -132,9 +132,14 @@ def spec_values(path, kind) -> list:
     return [v for v in values if not (v is None and typing.get_origin(kind) is typing.Union)]
 
 
-@pytest.mark.parametrize("path,kind", FIELDS, ids=[p for p, _ in FIELDS])
-def test_each_field_bad_in_a_sweep_spec_or_config_file(path, kind):
-    for value in spec_values(path, kind):
+# The default tier gives each field its first bad value (its range's or its type's check once);
+# the exhaustive tier the rest of them.
+@pytest.mark.parametrize("path,kind,which", [
+    case for p, k in FIELDS for case in (
+        pytest.param(p, k, slice(0, 1), id=p),
+        pytest.param(p, k, slice(1, None), id=f"{p}-rest", marks=pytest.mark.slow))])
+def test_each_field_bad_in_a_sweep_spec_or_config_file(path, kind, which):
+    for value in spec_values(path, kind)[which]:
         data = to_dict(preset("cpu"))
         where = data
         *parents, leaf = path.split(".")

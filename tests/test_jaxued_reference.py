@@ -7,6 +7,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiers import sampled
 
 from zone.envs.maze.env import Observation
 from zone.nets.maze import StudentConfig, make_student
@@ -119,7 +120,8 @@ def same_level(ours, theirs) -> bool:
             and int(ours.agent_dir) == int(theirs.agent_dir))
 
 
-@pytest.mark.parametrize("height, width, walls", [(13, 13, 25), (5, 5, 3), (6, 4, 0), (4, 7, 26)])
+@pytest.mark.parametrize("height, width, walls",
+                         sampled([(13, 13, 25), (5, 5, 3), (6, 4, 0), (4, 7, 26)], 2))
 def test_free_cells_levels_are_jaxueds_generator_key_for_key(height, width, walls):
     theirs = jax.jit(jaxued_util.make_level_generator(height, width, walls))
     ours = jax.jit(lambda key: free_cells_level(key, height, width, walls))

@@ -20,6 +20,7 @@ from minigrid.core.grid import Grid
 from minigrid.core.mission import MissionSpace
 from minigrid.core.world_object import Goal, Wall
 from minigrid.minigrid_env import MiniGridEnv
+from tiers import sampled
 
 from zone.envs.base import with_new_episodes
 from zone.envs.maze import prefabs
@@ -144,7 +145,7 @@ def test_fixed_names_cover_the_transfer_set():
         assert name in FIXED_NAMES
 
 
-@pytest.mark.parametrize("name", FIXED_NAMES)
+@pytest.mark.parametrize("name", sampled(FIXED_NAMES, 5))
 def test_transfer_maze(name):
     family = prefabs.get(name)
     seed = FIXED_NAMES.index(name)
@@ -157,7 +158,7 @@ def test_transfer_maze(name):
     assert counts["truncated"] >= 5
 
 
-@pytest.mark.parametrize("name", PROCEDURAL_NAMES)
+@pytest.mark.parametrize("name", sampled(PROCEDURAL_NAMES, 3))
 def test_procedural_maze(name):
     family = prefabs.get(name)
     seed = 50 + PROCEDURAL_NAMES.index(name)

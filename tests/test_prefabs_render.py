@@ -11,6 +11,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from tiers import sampled
 
 from zone.envs.maze import prefabs, render
 from zone.envs.maze.env import Maze
@@ -71,7 +72,7 @@ def test_names_cover_json_and_procedural():
     assert len(names) == len(set(names))
 
 
-@pytest.mark.parametrize("name", prefabs.names())
+@pytest.mark.parametrize("name", sampled(prefabs.names(), 8))
 def test_family_samples_playable_levels(name):
     family = prefabs.get(name)
     assert family.name == (entry_for(name)["name"] if entry_for(name) else name)
@@ -92,7 +93,7 @@ def test_family_samples_playable_levels(name):
         assert bool(solutions.solvable[i]), f"sample {i} unsolvable by the solver"
 
 
-@pytest.mark.parametrize("entry", packaged_entries(), ids=lambda e: e["name"])
+@pytest.mark.parametrize("entry", sampled(packaged_entries(), 4, ids=lambda e: e["name"]))
 def test_fixed_maze_matches_packaged_json(entry):
     walls = np.array([[c == "#" for c in row] for row in entry["interior"]])
     assert walls.shape == (entry["size"] - 2, entry["size"] - 2)
@@ -179,7 +180,7 @@ def test_four_rooms_layout():
 # ---- PerfectMaze ------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("size", [11, 21, 15])
+@pytest.mark.parametrize("size", sampled([11, 21, 15], 1))
 def test_perfect_maze_is_a_spanning_tree(size):
     family = prefabs.get(f"PerfectMaze{size}")
     n = size - 2

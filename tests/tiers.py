@@ -10,7 +10,11 @@ moves only where such a test exists. ``conftest.py`` marks them, and refuses an 
 names no collected test.
 
 Keys are test ids (``file::name``, with ``[parameters]`` for one case of a parametrized test,
-without them for every case)."""
+without them for every case). ``sampled`` marks the rest of a matrix whose cases differ only in
+data (every packaged maze, every field of the config): the default tier runs a spread sample of
+it, the exhaustive tier every case."""
+
+import pytest
 
 MOVED: dict[str, str] = {
     # -- resume ---------------------------------------------------------------------------------
@@ -183,3 +187,15 @@ MOVED: dict[str, str] = {
         "test_run_safety.py::test_a_nan_stops_the_run_keeping_the_last_good_checkpoint (the same "
         "guard, in process)",
 }
+
+
+def sampled(cases, keep: int, ids=None) -> list:
+    """``cases`` as ``pytest.param``s, all but ``keep`` of them (spread evenly, the first
+    included) marked slow. A case that is a tuple gives one argument per item; ``ids`` names each
+    case (a function of it, as pytest's ``ids``)."""
+    cases = list(cases)
+    chosen = {round(i * len(cases) / keep) for i in range(min(keep, len(cases)))}
+    return [pytest.param(*(case if isinstance(case, tuple) else (case,)),
+                         id=None if ids is None else ids(case),
+                         marks=() if i in chosen else pytest.mark.slow)
+            for i, case in enumerate(cases)]
