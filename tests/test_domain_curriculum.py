@@ -68,7 +68,8 @@ def rounds(cur, n, seed=0):
 
 
 def test_without_reject_every_step_enters_its_students_buffer_as_it_happens():
-    cur = curriculum()
+    # GRAD's one-goal curriculum (below): how the teacher is paid does not touch the buffers.
+    cur = grad_curriculum("multiply")
     state, out = rounds(cur, 3)
     steps = np.asarray(state.student_steps)
     assert steps[PROTAGONIST] == out[-1][0]["env_steps"]
@@ -173,11 +174,17 @@ def test_the_return_difficulty_compares_discounted_returns():
     assert OffPolicyGoalCurriculum._measure(better, "success").tolist() == [1.0, 0.0]
 
 
+@functools.lru_cache(maxsize=None)
+def grad_curriculum(mode: str) -> OffPolicyGoalCurriculum:
+    """One goal a round (its teacher reward is then the product itself, not a mean of them)."""
+    return OffPolicyGoalCurriculum(*[getattr(curriculum(), n) for n in ("env", "teacher", "sac")],
+                                   OffPolicyGoalSettings(num_goals=1),
+                                   ZoneSettings(criterion=positive_regret, grad_mode=mode))
+
+
 @pytest.mark.parametrize("mode", ["multiply", "grad_only"])
 def test_grad_pays_the_teacher_regret_times_the_gradient_norm(mode):
-    cur = OffPolicyGoalCurriculum(*[getattr(curriculum(), n) for n in ("env", "teacher", "sac")],
-                                  OffPolicyGoalSettings(num_goals=1),
-                                  ZoneSettings(criterion=positive_regret, grad_mode=mode))
+    cur = grad_curriculum(mode)
     _, out = rounds(cur, 2)
     for metrics, _ in out:
         expected = (metrics["teacher/regret"] * metrics["zone/grad_norm"] if mode == "multiply"
@@ -284,8 +291,12 @@ def test_grad_multiplies_on_the_dense_domains_and_adds_on_the_maze(name):
     ("grad-only", "none", {}),
 ])
 def test_every_variant_trains_end_to_end(tmp_path, algo, zone, domains):
-    config = tiny(algo, zone, **domains)
-    result = Trainer(config, tmp_path, progress=False).run()
+    result = Trainer(tiny(algo, zone, **domains), tmp_path, progress=False).run()
+    check_whole_run(tmp_path, result, zone)
+
+
+def check_whole_run(tmp_path, result, zone):
+    """A tiny run's rows, evaluations, goals and pictures, as ``tiny`` sets them."""
     rows = rows_of(tmp_path)
     assert [row["update"] for row in rows] == [1, 2, 3, 4]
     assert all(0.0 <= result[f"eval/{group}/{m}"] <= 1.0 or m == "return"
@@ -299,25 +310,37 @@ def test_every_variant_trains_end_to_end(tmp_path, algo, zone, domains):
     assert (tmp_path / "images" / "goals_0000004.png").exists()
 
 
-def test_the_eval_command_scores_the_last_checkpoint_of_a_domain_run(tmp_path):
+@pytest.fixture(scope="module")
+def reject_grad_run(tmp_path_factory):
+    """PAIRED+REJECT+GRAD's tiny run, whole (the programs the resume matrix's run compiles):
+    (its folder, its final metrics). Tests read it, and write only eval.json beside it."""
+    run_dir = tmp_path_factory.mktemp("reject-grad")
+    return run_dir, Trainer(tiny("paired", "reject+grad"), run_dir, progress=False).run()
+
+
+def test_a_whole_run_writes_its_rows_evaluations_goals_and_pictures(reject_grad_run):
+    check_whole_run(*reject_grad_run, "reject+grad")
+
+
+def test_the_eval_command_scores_the_last_checkpoint_of_a_domain_run(reject_grad_run):
     from zone import cli
 
-    Trainer(tiny(), tmp_path, progress=False).run()
-    assert cli.main(["eval", str(tmp_path), "--episodes", "1"]) == 0
-    scored = json.loads((tmp_path / "eval.json").read_text())
+    run_dir, _ = reject_grad_run
+    assert cli.main(["eval", str(run_dir), "--episodes", "1"]) == 0
+    scored = json.loads((run_dir / "eval.json").read_text())
     assert scored["update"] == 4
     assert all(0.0 <= scored[f"eval/{group}/success"] <= 1.0 for group in ("ood", "in"))
 
 
-def test_a_run_is_deterministic_and_resumes_to_the_same_numbers(tmp_path):
+def test_a_run_is_deterministic_and_resumes_to_the_same_numbers(reject_grad_run, tmp_path):
     config = tiny("paired", "reject+grad")
-    Trainer(config, tmp_path / "whole", progress=False).run()
+    whole, _ = reject_grad_run
     Trainer(replace_nested(config, {"rounds": 2}), tmp_path / "cut", progress=False).run()
     assert (tmp_path / "cut" / CHECKPOINT_NAME).exists()
     Trainer(config, tmp_path / "cut", resume=True, progress=False).run()
-    assert rows_of(tmp_path / "whole") == rows_of(tmp_path / "cut")
+    assert rows_of(whole) == rows_of(tmp_path / "cut")
     Trainer(config, tmp_path / "again", progress=False).run()
-    assert rows_of(tmp_path / "whole") == rows_of(tmp_path / "again")
+    assert rows_of(whole) == rows_of(tmp_path / "again")
 
 
 def test_seeds_in_one_program_match_the_seeds_trained_alone(tmp_path):

@@ -2,6 +2,7 @@
 goals, every variant end to end at a tiny size, and determinism, resume and the seed axis for
 ``goalgan`` as for the maze."""
 
+import copy
 import json
 
 import jax
@@ -57,13 +58,25 @@ def test_the_list_is_played_without_replacement_then_with_and_never_its_unusable
                                   np.asarray(goals)[np.asarray(state.task)])
 
 
-def test_reject_trains_only_on_accepted_goals_and_labels_them_by_its_criterion():
+@pytest.fixture(scope="module")
+def judged():
+    """REJECT's tiny curriculum with the goals' success rates given rather than measured:
+    (its first state, the number of goals, update(state, rates)), one program for any rates
+    (float32, (goals,))."""
     curriculum = build_curriculum(tiny("reject"))
     state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
-    n = curriculum.num_goals
-    rates = jnp.where(jnp.arange(n) < 3, 0.5, 1.0)       # the first three in the zone
-    curriculum.success_rates = lambda key, params, goals, episodes: rates
-    _, metrics, snapshot = jax.jit(curriculum.update)(state)
+
+    def update(state, rates):
+        given = copy.copy(curriculum)
+        given.success_rates = lambda key, params, goals, episodes: rates
+        return given.update(state)
+    return state, curriculum.num_goals, jax.jit(update)
+
+
+def test_reject_trains_only_on_accepted_goals_and_labels_them_by_its_criterion(judged):
+    state, n, update = judged
+    rates = np.where(np.arange(n) < 3, 0.5, 1.0).astype(np.float32)  # the first three in the zone
+    _, metrics, snapshot = update(state, rates)
     accepted = np.asarray(snapshot.labels)
     usable = np.asarray(snapshot.valid)
     assert accepted.sum() >= 1 and not accepted[3:].any()
@@ -73,11 +86,9 @@ def test_reject_trains_only_on_accepted_goals_and_labels_them_by_its_criterion()
         1 - accepted.sum() / usable.sum())
 
 
-def test_with_nothing_accepted_the_student_does_not_train():
-    curriculum = build_curriculum(tiny("reject"))
-    state = jax.jit(curriculum.init)(jax.random.PRNGKey(0))
-    curriculum.success_rates = lambda key, params, goals, episodes: jnp.ones(goals.shape[0])
-    new, metrics, _ = jax.jit(curriculum.update)(state)
+def test_with_nothing_accepted_the_student_does_not_train(judged):
+    state, n, update = judged
+    new, metrics, _ = update(state, np.ones(n, np.float32))
     assert float(metrics["zone/student_trained"]) == 0.0
     assert np.isnan(float(metrics["learner/loss_before"]))
     for a, b in zip(jax.tree_util.tree_leaves(new.student), jax.tree_util.tree_leaves(state.student)):
@@ -121,11 +132,18 @@ def test_goalgan_with_grad_is_refused_in_one_line():
         replace_nested(TrainConfig(), {"algo": "goalgan"})
 
 
-def test_same_seed_same_metrics_and_a_resumed_run_matches(tmp_path):
+@pytest.fixture(scope="module")
+def whole_run(tmp_path_factory):
+    """``tiny()``'s run, whole; tests read it, and write only eval.json beside it."""
+    run_dir = tmp_path_factory.mktemp("goalgan")
+    Trainer(tiny(), run_dir, progress=False).run()
+    return run_dir
+
+
+def test_same_seed_same_metrics_and_a_resumed_run_matches(whole_run, tmp_path):
     config = tiny()
-    Trainer(config, tmp_path / "a", progress=False).run()
     Trainer(config, tmp_path / "b", progress=False).run()
-    first = rows_of(tmp_path / "a")
+    first = rows_of(whole_run)
     assert first == rows_of(tmp_path / "b")
     other = replace_nested(config, {"seed": 1})
     Trainer(other, tmp_path / "c", progress=False).run()
@@ -143,12 +161,11 @@ def test_same_seed_same_metrics_and_a_resumed_run_matches(tmp_path):
     assert resumed == first
 
 
-def test_the_eval_command_scores_the_last_checkpoint_of_a_goal_run(tmp_path):
+def test_the_eval_command_scores_the_last_checkpoint_of_a_goal_run(whole_run):
     from zone import cli
 
-    Trainer(tiny(), tmp_path, progress=False).run()
-    assert cli.main(["eval", str(tmp_path), "--episodes", "1"]) == 0
-    scored = json.loads((tmp_path / "eval.json").read_text())
+    assert cli.main(["eval", str(whole_run), "--episodes", "1"]) == 0
+    scored = json.loads((whole_run / "eval.json").read_text())
     assert scored["update"] == UPDATES and 0.0 <= scored["eval/coverage"] <= 1.0
 
 

@@ -160,25 +160,28 @@ def test_a_lock_that_cannot_be_written_stops_in_one_line_naming_it(tmp_path, mon
 
 def test_a_damaged_latest_checkpoint_falls_back_to_the_previous(reference_run, tmp_path, capsys):
     run_dir = tmp_path / "run"
-    status, stderr = in_process(capsys, "train", *TINY, "--total-steps", str(4 * 16 * 100),
+    # 10 updates, then resumed to 20: the reference run's first 20 rows (--total-steps changes
+    # no number of the tiny run), but for the evaluation a run makes at its end.
+    status, stderr = in_process(capsys, "train", *TINY, "--total-steps", str(4 * 16 * 10),
                                 "--run-dir", str(run_dir))
     assert status == 0, stderr
     latest, previous = run_dir / CHECKPOINT_NAME, run_dir / PREVIOUS_CHECKPOINT_NAME
-    assert read_checkpoint_header(latest)[0]["update"] == 100
-    assert read_checkpoint_header(previous)[0]["update"] == 98
+    assert read_checkpoint_header(latest)[0]["update"] == 10
+    assert read_checkpoint_header(previous)[0]["update"] == 8
     damaged = bytearray(latest.read_bytes())
     damaged[-7] ^= 0x10
     latest.write_bytes(bytes(damaged))
 
-    status, stderr = in_process(capsys, "train", "--resume", "--total-steps",
-                                str(4 * 16 * TINY_UPDATES), "--run-dir", str(run_dir),
-                                "--no-progress", "--no-gifs")
+    status, stderr = in_process(capsys, "train", "--resume", "--total-steps", str(4 * 16 * 20),
+                                "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
     assert status == 0, stderr
     warning = one_line(stderr)
     assert "checksum" in warning and PREVIOUS_CHECKPOINT_NAME in warning
     assert (run_dir / files.DAMAGED_CHECKPOINT_NAME).exists()
-    assert without_timing(MetricsLog(run_dir / "metrics.jsonl").read()) == \
-        without_timing(MetricsLog(reference_run / "metrics.jsonl").read())
+    rows = without_timing(MetricsLog(run_dir / "metrics.jsonl").read())
+    assert [row["update"] for row in rows] == list(range(1, 21))
+    rows[-1] = {k: v for k, v in rows[-1].items() if not k.startswith("eval/")}
+    assert rows == without_timing(MetricsLog(reference_run / "metrics.jsonl").read())[:20]
 
 
 def test_a_save_that_died_between_its_renames_resumes_from_the_previous(reference_run, tmp_path):

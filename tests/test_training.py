@@ -37,16 +37,18 @@ def without_timing(rows):
 
 
 def test_same_seed_same_metrics(reference_run, tmp_path):
+    # In this process (the reference run was its own): a second process would only add its start.
+    import zone.cli as cli
+
     again = tmp_path / "again"
-    result = zone("train", *TINY, "--run-dir", str(again))
-    assert result.returncode == 0, result.stderr
+    assert cli.main(["train", *TINY, "--run-dir", str(again)]) == 0
     first = MetricsLog(reference_run / "metrics.jsonl").read()
     second = MetricsLog(again / "metrics.jsonl").read()
     assert len(first) == 200
     assert without_timing(first) == without_timing(second)
     # A different seed must give different numbers (or the check above proves nothing).
     other = tmp_path / "other"
-    assert zone("train", *TINY, "--seed", "1", "--run-dir", str(other)).returncode == 0
+    assert cli.main(["train", *TINY, "--seed", "1", "--run-dir", str(other)]) == 0
     assert without_timing(MetricsLog(other / "metrics.jsonl").read()) != without_timing(first)
 
 

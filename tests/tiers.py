@@ -106,8 +106,9 @@ MOVED: dict[str, str] = {
         "update and its reward); test_training.py::test_student_learns_small_mazes (the same "
         "PPO learning)",
     "test_domain_curriculum.py::test_every_variant_trains_end_to_end[paired-reject+grad-domains3]":
-        "test_domain_curriculum.py::test_a_run_is_deterministic_and_resumes_to_the_same_numbers "
-        "(the same variant's whole run, twice and resumed)",
+        "test_domain_curriculum.py::test_a_whole_run_writes_its_rows_evaluations_goals_and_"
+        "pictures (the same run, the same checks) and test_a_run_is_deterministic_and_resumes_to_"
+        "the_same_numbers",
     "test_domain_curriculum.py::test_grad_pays_the_teacher_regret_times_the_gradient_norm"
     "[grad_only]":
         "[multiply] of the same test (the same function, its mode aside)",
