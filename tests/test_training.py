@@ -180,9 +180,10 @@ def test_existing_run_is_not_overwritten(reference_run):
 
 
 def test_student_learns_small_mazes():
-    """On 5x5 mazes with 3 random walls the student reaches >= 0.9 solve rate on fresh levels."""
+    """On 5x5 mazes with 3 random walls the student reaches >= 0.9 solve rate on fresh levels
+    in 150 updates (0.96-0.98 with seeds 0-2; 0.18 before)."""
     config = replace_nested(TrainConfig(), {
-        "total_steps": 16 * 64 * 300,
+        "total_steps": 16 * 64 * 150,
         "num_levels": 16,
         "maze": {"height": 5, "width": 5, "max_steps": 40},
         "dr": {"num_walls": 3},
