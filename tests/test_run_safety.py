@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import command_line
 from test_training import TINY, without_timing
 from zone.run import files
 from zone.run.config import from_dict
@@ -53,11 +54,8 @@ def wait_for_rows(proc: subprocess.Popen, run_dir: Path, rows: int, timeout: flo
 def in_process(capsys, *args: str) -> tuple[int, str]:
     """``zone ARGS`` run in this process (its JAX programs come from the compilation cache):
     (exit status, stderr)."""
-    import zone.cli as cli
-
-    capsys.readouterr()
-    status = cli.main(list(args))
-    return status, capsys.readouterr().err
+    result = command_line.in_process(capsys, *args)
+    return result.returncode, result.stderr
 
 
 def one_line(stderr: str) -> str:

@@ -22,33 +22,27 @@ from zone.run.files import CHECKPOINT_NAME, CheckpointError, MetricsLog
 from zone.run.train import TIMING_FIELDS, Trainer
 from zone.teachers.dr import DomainRandomisation
 
+from command_line import as_a_process, in_process
 from variants import TINY_FLAGS
 
 TINY = TINY_FLAGS
-
-
-def zone(*args, **kwargs):
-    return subprocess.run([sys.executable, "-m", "zone.cli", *args], capture_output=True, text=True,
-                          **kwargs)
 
 
 def without_timing(rows):
     return [{k: v for k, v in row.items() if k not in TIMING_FIELDS} for row in rows]
 
 
-def test_same_seed_same_metrics(reference_run, tmp_path):
+def test_same_seed_same_metrics(reference_run, tmp_path, capsys):
     # In this process (the reference run was its own): a second process would only add its start.
-    import zone.cli as cli
-
     again = tmp_path / "again"
-    assert cli.main(["train", *TINY, "--run-dir", str(again)]) == 0
+    assert in_process(capsys, "train", *TINY, "--run-dir", str(again)).returncode == 0
     first = MetricsLog(reference_run / "metrics.jsonl").read()
     second = MetricsLog(again / "metrics.jsonl").read()
     assert len(first) == 200
     assert without_timing(first) == without_timing(second)
     # A different seed must give different numbers (or the check above proves nothing).
     other = tmp_path / "other"
-    assert cli.main(["train", *TINY, "--seed", "1", "--run-dir", str(other)]) == 0
+    assert in_process(capsys, "train", *TINY, "--seed", "1", "--run-dir", str(other)).returncode == 0
     assert without_timing(MetricsLog(other / "metrics.jsonl").read()) != without_timing(first)
 
 
@@ -91,14 +85,15 @@ def test_killed_run_resumes_to_identical_metrics(reference_run, tmp_path):
     written = len(log.read())
     assert 20 <= written < 200
 
-    result = zone("train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
+    result = as_a_process("train", "--resume", "--run-dir", str(run_dir), "--no-progress",
+                          "--no-gifs")
     assert result.returncode == 0, result.stderr
     resumed = MetricsLog(run_dir / "metrics.jsonl").read()
     reference = MetricsLog(reference_run / "metrics.jsonl").read()
     assert without_timing(resumed) == without_timing(reference)
 
 
-def test_corrupt_and_mismatched_checkpoints_are_refused(reference_run, tmp_path):
+def test_corrupt_and_mismatched_checkpoints_are_refused(reference_run, tmp_path, capsys):
     config = json.loads((reference_run / "config.json").read_text())
     from zone.run.config import from_dict
     config = from_dict(config)
@@ -129,7 +124,7 @@ def test_corrupt_and_mismatched_checkpoints_are_refused(reference_run, tmp_path)
         Trainer(bigger, copy_run("mismatch", data), resume=True, progress=False)
 
     # Through the command line: one line on stderr, exit status 2.
-    result = zone("train", "--resume", "--run-dir", str(truncated), "--no-progress")
+    result = in_process(capsys, "train", "--resume", "--run-dir", str(truncated), "--no-progress")
     assert result.returncode == 2
     assert result.stderr.strip().count("\n") == 0 and "corrupt" in result.stderr
 
@@ -174,8 +169,8 @@ def test_a_checkpoint_from_before_a_config_field_existed_still_resumes(reference
         Trainer(config, run_dir, resume=True, progress=False)
 
 
-def test_existing_run_is_not_overwritten(reference_run):
-    result = zone("train", *TINY, "--run-dir", str(reference_run))
+def test_existing_run_is_not_overwritten(reference_run, capsys):
+    result = in_process(capsys, "train", *TINY, "--run-dir", str(reference_run))
     assert result.returncode == 2 and "--resume" in result.stderr
 
 
@@ -213,8 +208,8 @@ def test_student_learns_small_mazes():
     assert after >= 0.9, f"solve rate {before:.2f} -> {after:.2f}"
 
 
-def test_eval_command_reads_the_checkpoint(reference_run):
-    result = zone("eval", str(reference_run), "--mazes", "TrivialMaze", "SixteenRooms", "--episodes", "6")
+def test_eval_command_reads_the_checkpoint(reference_run, capsys):
+    result = in_process(capsys, "eval", str(reference_run), "--mazes", "TrivialMaze", "SixteenRooms", "--episodes", "6")
     assert result.returncode == 0, result.stderr
     saved = json.loads((reference_run / "eval.json").read_text())
     assert saved["update"] == 200 and saved["episodes"] == 6
@@ -252,14 +247,14 @@ def test_a_damaged_line_before_the_end_is_refused_naming_file_and_line(tmp_path)
         MetricsLog(path).truncate_after(5)
 
 
-def test_resume_recovers_a_torn_last_metrics_line(reference_run, tmp_path):
+def test_resume_recovers_a_torn_last_metrics_line(reference_run, tmp_path, capsys):
     """A crash mid-write leaves half a row after the last checkpoint: --resume drops it and the
     run's metrics equal the uninterrupted run's."""
     run_dir = tmp_path / "torn"
     shutil.copytree(reference_run, run_dir)
     with open(run_dir / "metrics.jsonl", "ab") as f:
         f.write(b'{"update": 99999, "env_st')
-    result = zone("train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
+    result = in_process(capsys, "train", "--resume", "--run-dir", str(run_dir), "--no-progress", "--no-gifs")
     assert result.returncode == 0, result.stderr
     assert (without_timing(MetricsLog(run_dir / "metrics.jsonl").read())
             == without_timing(MetricsLog(reference_run / "metrics.jsonl").read()))
@@ -267,26 +262,26 @@ def test_resume_recovers_a_torn_last_metrics_line(reference_run, tmp_path):
     shutil.copytree(reference_run, lost)
     lines = (lost / "metrics.jsonl").read_bytes().splitlines(keepends=True)
     (lost / "metrics.jsonl").write_bytes(b"".join(lines[:-3]) + lines[-3][:10])
-    result = zone("train", "--resume", "--run-dir", str(lost), "--no-progress", "--no-gifs")
+    result = in_process(capsys, "train", "--resume", "--run-dir", str(lost), "--no-progress", "--no-gifs")
     assert result.returncode != 0
     assert "are lost" in result.stderr and len(result.stderr.strip().splitlines()) == 1
 
 
 def test_the_same_command_with_resume_continues_and_a_changed_flag_is_refused(reference_run,
-                                                                              tmp_path):
+                                                                              tmp_path, capsys):
     """Resuming as people do it: the training command again, plus --resume, continues the run
     (growing it with --total-steps); a flag that changes the run is refused naming the field
     and both values."""
     run_dir = tmp_path / "again"
     shutil.copytree(reference_run, run_dir)
     longer = [a if a != str(4 * 16 * 200) else str(4 * 16 * 204) for a in TINY]
-    result = zone("train", *longer, "--run-dir", str(run_dir), "--resume")
+    result = in_process(capsys, "train", *longer, "--run-dir", str(run_dir), "--resume")
     assert result.returncode == 0, result.stderr
     rows = MetricsLog(run_dir / "metrics.jsonl").read()
     assert [row["update"] for row in rows] == list(range(1, 205))
     assert (without_timing(rows[:200])
             == without_timing(MetricsLog(reference_run / "metrics.jsonl").read()))
-    result = zone("train", *TINY, "--seed", "5", "--run-dir", str(run_dir), "--resume")
+    result = in_process(capsys, "train", *TINY, "--seed", "5", "--run-dir", str(run_dir), "--resume")
     assert result.returncode != 0
     message = result.stderr.strip().splitlines()
     assert len(message) == 1 and "seed is 0 there, 5 here" in message[0], result.stderr
