@@ -4,13 +4,13 @@ runs that a real browser (headless Chromium) opens with every image shown."""
 import re
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 from test_sweep import TINY
 
+import zone.cli as cli
 from zone.report import stats
 
 
@@ -78,8 +78,7 @@ def report(tmp_path_factory):
     (root / "spec.toml").write_text(SPEC)
     for command in (["sweep", str(root / "spec.toml"), "--out", str(root / "runs"), "--no-progress"],
                     ["report", str(root / "runs"), "-o", str(root / "out")]):
-        done = subprocess.run([sys.executable, "-m", "zone.cli", *command], capture_output=True, text=True)
-        assert done.returncode == 0, done.stderr
+        assert cli.main(command) == 0, command
     return root / "out"
 
 

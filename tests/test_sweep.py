@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from command_line import in_process
+
 from zone.run.files import MetricsLog
 from zone.run.sweep import INDEX_NAME, cell_finished, load_spec, run_local
 from zone.run.train import seed_dir
@@ -162,11 +164,11 @@ def test_a_failing_cell_is_reported_and_the_others_run(tmp_path):
     assert index["cells"][0]["state"] == "failed" and index["cells"][0]["error"]
 
 
-def test_only_the_named_cells_run_and_the_rest_are_listed_untouched(tmp_path):
+def test_only_the_named_cells_run_and_the_rest_are_listed_untouched(tmp_path, capsys):
     spec = write(tmp_path, TINY)
     out = tmp_path / "out"
-    result = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(spec), "--out", str(out),
-                             "--no-progress", "--cells", "dr+reject"], capture_output=True, text=True)
+    result = in_process(capsys, "sweep", str(spec), "--out", str(out), "--no-progress", "--cells",
+                        "dr+reject")
     assert result.returncode == 0, result.stderr
     assert "1 of 1 cells done" in result.stdout
     index = json.loads((out / INDEX_NAME).read_text())
@@ -177,11 +179,10 @@ def test_only_the_named_cells_run_and_the_rest_are_listed_untouched(tmp_path):
     assert [cell_finished(out, c) for c in cells] == [False, True]
 
 
-def test_an_unknown_cell_name_stops_with_one_line_naming_the_specs_cells(tmp_path):
+def test_an_unknown_cell_name_stops_with_one_line_naming_the_specs_cells(tmp_path, capsys):
     spec = write(tmp_path, TINY)
-    result = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(spec), "--out",
-                             str(tmp_path / "out"), "--cells", "dr", "plr"], capture_output=True,
-                            text=True)
+    result = in_process(capsys, "sweep", str(spec), "--out", str(tmp_path / "out"), "--cells", "dr",
+                        "plr")
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
         "zone: --cells: no cell named plr in the spec; its cells: dr, dr+reject"]
@@ -261,7 +262,6 @@ def test_ray_backend_runs_cells_reports_failures_and_finishes_only_what_is_missi
     assert len(MetricsLog(seed_dir(out / "dr", 1) / "metrics.jsonl").read()) == 4
 
 
-def test_ray_backend_needs_an_address(tmp_path):
-    done = subprocess.run([sys.executable, "-m", "zone.cli", "sweep", str(write(tmp_path, TINY)),
-                           "--backend", "ray"], capture_output=True, text=True)
+def test_ray_backend_needs_an_address(tmp_path, capsys):
+    done = in_process(capsys, "sweep", str(write(tmp_path, TINY)), "--backend", "ray")
     assert done.returncode == 2 and "--address" in done.stderr
