@@ -147,6 +147,14 @@ MOVED: dict[str, str] = {
         "the same test on the same loop in another world (paired-toss, grad-only-toss, "
         "goalgan-point-mass, goalgan-point-umaze): the world's state is leaves of the same kinds",
     "test_state_round_trip.py::test_the_initial_state_is_arrays_of_fixed_dtypes_and_round_trips"
+    "[goalgan-point-spiral-reject]":
+        "[goalgan-point-umaze-reject] of the same test: the same loop and world kind, another "
+        "layout",
+    "test_state_round_trip.py::test_the_initial_state_is_arrays_of_fixed_dtypes_and_round_trips"
+    "[grad-only-toss-reject]":
+        "[grad-only-point-mass-reject] and [paired-toss-reject+grad] of the same test: GRAD-only's "
+        "loop on a goal domain, and the toss world's state",
+    "test_state_round_trip.py::test_the_initial_state_is_arrays_of_fixed_dtypes_and_round_trips"
     "[grad-only-reach-reject]":
         "the same test on the same loop in another world (paired-toss, grad-only-toss, "
         "goalgan-point-mass, goalgan-point-umaze): the world's state is leaves of the same kinds",
@@ -168,6 +176,10 @@ MOVED: dict[str, str] = {
         "native MuJoCo) and test_ant.py's native checks",
     "test_walker_mjx.py::test_free_rollout_matches_native_in_jit_vmap":
         "test_walker_mjx.py::test_one_step_from_native_states_matches",
+    "test_walker_mjx.py::test_first_step_from_the_start_is_a_contact_knife_edge":
+        "test_walker_mjx.py::test_one_step_from_native_states_matches (the host's step, the start "
+        "left out there): this one watches MJX's float32 contact at the start, MuJoCo's code, not "
+        "zone's",
     # -- sweeps, the report and the docs --------------------------------------------------------
     "test_sweep.py::test_ray_backend_runs_cells_reports_failures_and_finishes_only_what_is_missing":
         "test_report.py's sweep (the cells' driver both backends share) and test_sweep.py::test_"
