@@ -45,15 +45,24 @@ def release_compiled_programs():
     gc.collect()
 
 
+# Files whose tests share nothing but the compilation cache (no module or session fixture): their
+# tests spread over the workers one by one. Every other file's tests run on one worker, so that
+# its module fixtures are computed once (``--dist loadgroup``, each file its own group).
+SPREAD_FILES = {"test_resume_every_loop.py"}
+
+
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
-    file that names no test: a renamed test must not fall out of both tiers' bookkeeping."""
+    file that names no test: a renamed test must not fall out of both tiers' bookkeeping. Puts
+    each test of a file outside ``SPREAD_FILES`` in its file's worker group."""
     from tiers import MOVED
     files, matched = set(), set()
     for item in items:
         nodeid = item.nodeid.removeprefix("tests/")
         files.add(nodeid.split("::", 1)[0])
+        if nodeid.split("::", 1)[0] not in SPREAD_FILES:
+            item.add_marker(pytest.mark.xdist_group(nodeid.split("::", 1)[0]))
         base = nodeid.split("[", 1)[0]
         for key in (nodeid, base):
             if key in MOVED:
