@@ -65,6 +65,27 @@ def test_the_difference_of_two_groups_and_its_interval():
     assert stats.difference_ci(np.full((3, 1), 2.0), y, samples=4000) == (value, low, high)
 
 
+def test_the_stacked_resamples_give_the_numbers_of_one_resample_at_a_time():
+    # The intervals compute every resample at once; a statistic the module does not know is
+    # applied one resample at a time: both must give the same numbers, to the bit.
+    rng = np.random.default_rng(3)
+    x, y = np.round(rng.random((5, 4)), 1), np.round(rng.random((3, 4)), 1)   # with ties
+    one_at_a_time = lambda scores: stats.iqm(scores)     # not stats.iqm itself
+    assert stats.stratified_bootstrap_ci(x) == stats.stratified_bootstrap_ci(x, one_at_a_time)
+    assert stats.difference_ci(x, y) == stats.difference_ci(x, y, one_at_a_time)
+    # P(X > Y)'s interval by a loop over the same draws (x's seeds, then y's, per resample).
+    draws = np.random.default_rng(0)
+    loop = []
+    for _ in range(stats.BOOTSTRAP_SAMPLES):
+        rx = draws.integers(0, 5, size=x.shape)
+        ry = draws.integers(0, 3, size=y.shape)
+        loop.append(stats.probability_of_improvement(np.take_along_axis(x, rx, 0),
+                                                     np.take_along_axis(y, ry, 0)))
+    low, high = np.percentile(loop, [2.5, 97.5])
+    assert stats.probability_of_improvement_ci(x, y) == (stats.probability_of_improvement(x, y),
+                                                         low, high)
+
+
 # test_sweep's tiny DR and DR+REJECT sweep (the same programs, compiled once in a cold suite),
 # held out on two mazes: every part of the maze page, DR+REJECT's rejection rate in the ZONE
 # figure. The page's grad-norm panel and PAIRED's variant names are test_report_tables.py's.

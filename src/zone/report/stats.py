@@ -47,29 +47,56 @@ def stratified_bootstrap_ci(scores, statistic: Callable = iqm, samples: int = BO
     with replacement independently for every task."""
     scores = np.asarray(scores, float)
     rng = np.random.default_rng(seed)
-    runs, tasks = scores.shape
-    stats = np.empty(samples)
-    for i in range(samples):
-        rows = rng.integers(0, runs, size=(runs, tasks))
-        stats[i] = statistic(np.take_along_axis(scores, rows, axis=0))
+    rows = np.stack([rng.integers(0, scores.shape[0], size=scores.shape) for _ in range(samples)])
+    stats = _of_each(statistic)(np.take_along_axis(scores[None], rows, axis=1))
+    return (float(statistic(scores)), *_percentile_interval(stats, confidence))
+
+
+def _of_each(statistic: Callable) -> Callable:
+    """``statistic`` over a stack of resamples (samples, seeds, tasks) -> (samples,): the
+    report's own statistics on the whole stack at once (the same numbers as one resample at a
+    time, in a fraction of the time), any other one resample at a time."""
+    if statistic is iqm:
+        return _iqm_of_each
+    if statistic is np.mean:
+        return lambda stack: stack.reshape(len(stack), -1).mean(axis=1)
+    return lambda stack: np.array([statistic(one) for one in stack])
+
+
+def _iqm_of_each(stack: np.ndarray) -> np.ndarray:
+    """``iqm`` of each resample in ``stack`` (samples, ...)."""
+    flat = np.sort(stack.reshape(len(stack), -1), axis=1)
+    cut = int(0.25 * flat.shape[1])
+    return flat[:, cut:flat.shape[1] - cut].mean(axis=1)
+
+
+def _percentile_interval(stats: np.ndarray, confidence: float) -> tuple[float, float]:
     tail = (1 - confidence) / 2 * 100
     low, high = np.percentile(stats, [tail, 100 - tail])
-    return float(statistic(scores)), float(low), float(high)
+    return float(low), float(high)
 
 
 def probability_of_improvement(x, y) -> float:
     """P(X > Y) for scores ``x`` (seeds_x, tasks) and ``y`` (seeds_y, tasks): per task the share
     of (x, y) pairs with x > y, ties counting one half, averaged over tasks."""
     x, y = np.asarray(x, float), np.asarray(y, float)
-    wins = (x[:, None, :] > y[None, :, :]).mean(axis=(0, 1))
-    ties = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
-    return float((wins + 0.5 * ties).mean())
+    return float(_probability_of_improvement_of_each(x[None], y[None])[0])
+
+
+def _probability_of_improvement_of_each(xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
+    """``probability_of_improvement`` of each pair of resamples: xs (samples, seeds_x, tasks),
+    ys (samples, seeds_y, tasks) -> (samples,)."""
+    pairs_x, pairs_y = xs[:, :, None, :], ys[:, None, :, :]
+    wins = (pairs_x > pairs_y).mean(axis=(1, 2))
+    ties = (pairs_x == pairs_y).mean(axis=(1, 2))
+    return (wins + 0.5 * ties).mean(axis=1)
 
 
 def probability_of_improvement_ci(x, y, samples: int = BOOTSTRAP_SAMPLES,
                                   confidence: float = CONFIDENCE, seed: int = 0):
     """(P(X > Y), low, high), resampling the seeds of both within each task."""
-    return _two_group_ci(probability_of_improvement, x, y, samples, confidence, seed)
+    return _two_group_ci(probability_of_improvement, _probability_of_improvement_of_each, x, y,
+                         samples, confidence, seed)
 
 
 def difference_ci(x, y, statistic: Callable = iqm, samples: int = BOOTSTRAP_SAMPLES,
@@ -77,21 +104,21 @@ def difference_ci(x, y, statistic: Callable = iqm, samples: int = BOOTSTRAP_SAMP
     """(statistic(x) - statistic(y), low, high) for scores ``x`` (seeds_x, tasks) and ``y``
     (seeds_y, tasks) of two independent groups: each resample draws each group's seeds with
     replacement within every task, as ``stratified_bootstrap_ci`` does for one group."""
-    return _two_group_ci(lambda a, b: statistic(a) - statistic(b), x, y, samples, confidence,
-                         seed)
+    of_each = _of_each(statistic)
+    return _two_group_ci(lambda a, b: statistic(a) - statistic(b),
+                         lambda xs, ys: of_each(xs) - of_each(ys), x, y, samples, confidence, seed)
 
 
-def _two_group_ci(compare: Callable, x, y, samples: int, confidence: float, seed: int
-                  ) -> tuple[float, float, float]:
+def _two_group_ci(compare: Callable, compare_each: Callable, x, y, samples: int,
+                  confidence: float, seed: int) -> tuple[float, float, float]:
     """(compare(x, y), low, high): the percentile interval of ``compare`` over resamples that
-    draw each group's seeds with replacement within every task."""
+    draw each group's seeds with replacement within every task (``compare_each``: ``compare``
+    of each pair of resamples, stacked)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     rng = np.random.default_rng(seed)
-    stats = np.empty(samples)
-    for i in range(samples):
-        rx = rng.integers(0, x.shape[0], size=x.shape)
-        ry = rng.integers(0, y.shape[0], size=y.shape)
-        stats[i] = compare(np.take_along_axis(x, rx, 0), np.take_along_axis(y, ry, 0))
-    tail = (1 - confidence) / 2 * 100
-    low, high = np.percentile(stats, [tail, 100 - tail])
-    return float(compare(x, y)), float(low), float(high)
+    # Drawn a resample at a time, x's seeds then y's: the stream is the same whatever the sizes.
+    draws = [(rng.integers(0, x.shape[0], size=x.shape), rng.integers(0, y.shape[0], size=y.shape))
+             for _ in range(samples)]
+    xs = np.take_along_axis(x[None], np.stack([rx for rx, _ in draws]), axis=1)
+    ys = np.take_along_axis(y[None], np.stack([ry for _, ry in draws]), axis=1)
+    return (float(compare(x, y)), *_percentile_interval(compare_each(xs, ys), confidence))
