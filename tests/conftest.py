@@ -48,7 +48,8 @@ def release_compiled_programs():
 # Files whose tests share nothing but the compilation cache (no module or session fixture): their
 # tests spread over the workers one by one. Every other file's tests run on one worker, so that
 # its module fixtures are computed once (``--dist loadgroup``, each file its own group).
-SPREAD_FILES = {"test_resume_every_loop.py"}
+SPREAD_FILES = {"test_resume_every_loop.py", "test_seed_independence.py", "test_golden_metrics.py",
+                "test_state_round_trip.py", "test_ant_curriculum.py"}
 
 
 @pytest.hookimpl(tryfirst=True)
