@@ -54,6 +54,8 @@ def test_run_directory_layout(reference_run):
     # no teacher learns (nor is paid).
     for key in ("zone/rejection_rate", "zone/grad_norm_mean", "teacher/regret", "teacher/reward"):
         assert all(key not in r for r in rows), key
+    # Without REJECT the student trains on every update.
+    assert all(r["zone/student_trained"] == 1.0 and "ppo/loss" in r for r in rows)
     # A return is logged where an episode finished, and left out where none did.
     assert any("student/return" in r for r in rows)
     for r in rows:

@@ -164,6 +164,10 @@ MOVED: dict[str, str] = {
         "test_rejection_rate_is_logged_..._criterion[dr-none-False-True] and test_zpd.py::test_"
         "the_rejection_rate_counts_the_judged_tasks_only",
     "test_reference.py::test_rejection_rate_is_logged_for_every_variant_with_a_criterion"
+    "[dr-none-True-False]":
+        "test_training.py::test_run_directory_layout (no rejection rate in any row of the "
+        "reference run, DR drawing a new level per episode, and its student trained every update)",
+    "test_reference.py::test_rejection_rate_is_logged_for_every_variant_with_a_criterion"
     "[paired-reject-False-True]":
         "test_zpd.py::test_dr_reject_run_logs_diagnostics_in_range (the rate REJECT logs)",
     "test_reject_settings.py::test_goal_gans_reject_reads_its_band":
