@@ -61,9 +61,10 @@ def pytest_collection_modifyitems(config, items):
     files, matched = set(), set()
     for item in items:
         nodeid = item.nodeid.removeprefix("tests/")
-        files.add(nodeid.split("::", 1)[0])
-        if nodeid.split("::", 1)[0] not in SPREAD_FILES:
-            item.add_marker(pytest.mark.xdist_group(nodeid.split("::", 1)[0]))
+        file = nodeid.split("::", 1)[0]
+        files.add(file)
+        if file not in SPREAD_FILES:
+            item.add_marker(pytest.mark.xdist_group(file))
         base = nodeid.split("[", 1)[0]
         for key in (nodeid, base):
             if key in MOVED:
