@@ -45,25 +45,34 @@ def release_compiled_programs():
     gc.collect()
 
 
+# Files of the checks every variant gets (``tests/variants.py``): a variant's tests in any of them
+# run on one worker, one after another, so that its program compiles once and the others load it
+# from the compilation cache (the golden run, the resume matrix's and the state's round trip
+# compile the same chunk). Each variant is its own group.
+VARIANT_FILES = {"test_resume_every_loop.py", "test_seed_independence.py",
+                 "test_golden_metrics.py", "test_state_round_trip.py"}
 # Files whose tests share nothing but the compilation cache (no module or session fixture): their
 # tests spread over the workers one by one. Every other file's tests run on one worker, so that
 # its module fixtures are computed once (``--dist loadgroup``, each file its own group).
-SPREAD_FILES = {"test_resume_every_loop.py", "test_seed_independence.py", "test_golden_metrics.py",
-                "test_state_round_trip.py", "test_ant_curriculum.py"}
+SPREAD_FILES = {"test_ant_curriculum.py"}
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
     file that names no test: a renamed test must not fall out of both tiers' bookkeeping. Puts
-    each test of a file outside ``SPREAD_FILES`` in its file's worker group."""
+    each test of a file outside ``SPREAD_FILES`` in its worker group: its variant's in
+    ``VARIANT_FILES``, else its file's."""
     from tiers import MOVED
     files, matched = set(), set()
     for item in items:
         nodeid = item.nodeid.removeprefix("tests/")
         file = nodeid.split("::", 1)[0]
         files.add(file)
-        if file not in SPREAD_FILES:
+        variant = getattr(item, "callspec", None) and item.callspec.params.get("variant")
+        if file in VARIANT_FILES and variant is not None:
+            item.add_marker(pytest.mark.xdist_group(f"variant {variant.id}"))
+        elif file not in SPREAD_FILES | VARIANT_FILES:
             item.add_marker(pytest.mark.xdist_group(file))
         base = nodeid.split("[", 1)[0]
         for key in (nodeid, base):

@@ -5,8 +5,9 @@ metrics of the run never interrupted, line for line, timing aside.
 
 Real signals, in fresh processes, on the maze: PAIRED+REJECT+GRAD (the default tier) and GRAD-only
 (``-m slow``), stopped by SIGTERM, continued with the command zone prints, then killed by SIGKILL
-and resumed again. Every variant (``variants.VARIANTS``: each algorithm, world and ZONE variant
-of the teacher table; ``-m slow``) runs the same command line in the test's own process and
+and resumed again. Every variant that spans the teacher table (``variants.SPANNING``: each
+algorithm's every ZONE variant on the first world of each kind of loop, its richest on every other
+world; ``-m slow``) runs the same command line in the test's own process and
 dies at the same moment: an exception that nothing in zone handles, raised where SIGKILL lands,
 so the run's files are left as a killed process leaves them (what happens to the process itself
 is the signal tests' subject), and each variant's programs compile once, not in three
@@ -17,7 +18,7 @@ import signal
 import jax
 import pytest
 
-from variants import VARIANTS, Variant, cli_flags, printed_resume_command, rows_of, tiny, \
+from variants import SPANNING, Variant, cli_flags, printed_resume_command, rows_of, tiny, \
     train_until, zone_train
 from zone import cli
 from zone.run import files
@@ -86,7 +87,7 @@ def fresh_programs():
     jax.clear_caches()
 
 
-@pytest.mark.parametrize("variant", [pytest.param(v, id=v.id) for v in VARIANTS])
+@pytest.mark.parametrize("variant", [pytest.param(v, id=v.id) for v in SPANNING])
 def test_a_killed_run_resumes_to_the_uninterrupted_metrics(variant, tmp_path, monkeypatch,
                                                            fresh_programs):
     reference = uninterrupted(variant, tmp_path / "uninterrupted")

@@ -8,9 +8,10 @@ A state that changes dtype under its first update (flax's ``TrainState.create`` 
 the Python int 0, an int32 array after a compiled update) can never be resumed: its checkpoint
 does not match the template a resumed run builds. That is how PAIRED's runs could not resume.
 
-The state after one update is computed for one pair of each kind of loop here, and for every
-pair in the exhaustive tier (``-m slow``); its tree, shapes and dtypes come from
-``jax.eval_shape`` (no compilation) for every pair in both tiers."""
+The state after updates is the trainer's own, from the compiled chunk the variant's golden and
+resume checks run (``conftest.py`` runs a variant's checks on one worker, so it compiles once),
+for every pair in the exhaustive tier (``-m slow``); the tree, shapes and dtypes of the state
+after one update come from ``jax.eval_shape`` (no compilation) for every pair in both tiers."""
 
 import jax
 import numpy as np
@@ -18,14 +19,12 @@ import pytest
 
 from variants import PAIRS, tiny
 from zone.run.config import to_dict
-from zone.run.files import load_checkpoint, save_checkpoint
-from zone.run.train import build_curriculum
+from zone.run.files import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
+from zone.run.train import Trainer, build_curriculum
 
-# One pair of each kind of loop, run for real in the default tier: PPO students on the maze
-# (PAIRED, whose teacher was the state that could not resume), Goal GAN with TRPO, PAIRED with
-# SAC on a goal domain, Goal GAN with SAC.
-RUN_IN_DEFAULT_TIER = {"paired-maze-reject+grad", "goalgan-point-umaze-reject",
-                       "paired-point-mass-reject+grad", "goalgan-point-mass-reject"}
+UPDATES = 2  # the run's last checkpoint is the state after its second update
+# Run for real in the default tier: the pairs whose golden runs the default tier compiles.
+RUN_IN_DEFAULT_TIER = {"paired-maze-reject+grad", "goalgan-point-umaze-reject"}
 
 
 def described(tree) -> list[tuple[str, tuple, str]]:
@@ -44,22 +43,17 @@ def assert_same_state(restored, saved):
                                       err_msg=jax.tree_util.keystr(path))
 
 
-def one_update(curriculum, state):
-    return jax.jit(lambda s: curriculum.run(s, num_updates=1)[0])(state)
-
-
 @pytest.mark.parametrize("variant", [
     pytest.param(v, id=v.id, marks=() if v.id in RUN_IN_DEFAULT_TIER else pytest.mark.slow)
     for v in PAIRS])
-def test_the_state_after_one_update_restores_into_a_fresh_template(variant, tmp_path):
-    config = tiny(variant)
-    curriculum = build_curriculum(config)
-    state = one_update(curriculum, curriculum.init(jax.random.PRNGKey(config.seed)))
-    save_checkpoint(tmp_path / "checkpoint.zckpt", state, 1, to_dict(config))
+def test_the_state_after_updates_restores_into_a_fresh_template(variant, tmp_path):
+    config = tiny(variant, UPDATES)
+    trainer = Trainer(config, tmp_path, progress=False)
+    trainer.run()
     template = build_curriculum(config).init(jax.random.PRNGKey(config.seed))
-    restored, update = load_checkpoint(tmp_path / "checkpoint.zckpt", template, to_dict(config))
-    assert update == 1
-    assert_same_state(restored, state)
+    restored, update = load_checkpoint(tmp_path / CHECKPOINT_NAME, template, to_dict(config))
+    assert update == UPDATES
+    assert_same_state(restored, trainer.state)
 
 
 @pytest.mark.parametrize("variant", PAIRS, ids=lambda v: v.id)

@@ -35,8 +35,6 @@ MOVED: dict[str, str] = {
     "test_run_safety.py::test_sigterm_checkpoints_and_the_printed_command_resumes":
         "test_resume_every_loop.py::test_sigterm_then_sigkill_and_the_printed_command_resumes"
         "[paired-maze-reject+grad] (SIGTERM, the printed command, resume)",
-    "test_state_round_trip.py::test_the_state_after_one_update_restores_into_a_fresh_template":
-        "the loops' resume tests above, each of which restores a state after updates",
     # -- seeds in one program -------------------------------------------------------------------
     "test_seed_independence.py::test_a_seed_logs_the_same_bits_whichever_seed_shares_its_program":
         "test_seeds.py::test_each_seed_matches_the_seed_run_alone[dr-reject] (a seed "

@@ -99,6 +99,19 @@ PAIRS = tuple(Variant(algo, world, entry.zones[-1]) for algo, entry in TEACHERS.
               for world in entry.worlds)
 
 
+def _first_world_of_its_kind(variant: Variant) -> bool:
+    worlds = TEACHERS[variant.algo].worlds
+    return variant.world == next(w for w in worlds if world_kind(w) == variant.kind)
+
+
+# Every ZONE variant of each entry on the first world of each kind of loop it trains, and its
+# richest variant on every other world: REJECT's and GRAD's code is one per kind of loop whatever
+# the world, and the world's part of the state is in each world's case. For the matrix whose every
+# case compiles programs of its own (the resume matrix): 46 of the 64 variants today.
+SPANNING = tuple(v for v in VARIANTS
+                 if _first_world_of_its_kind(v) or v.zone == TEACHERS[v.algo].zones[-1])
+
+
 def tiny(variant: Variant, updates: int = 6, **changes) -> TrainConfig:
     """``variant``'s ``paper`` preset shrunk to a few milliseconds an update, ``updates`` long,
     one update per chunk, a checkpoint every 2; ``changes`` are further nested overrides."""
