@@ -51,17 +51,18 @@ def release_compiled_programs():
 # compile the same chunk). Each variant is its own group.
 VARIANT_FILES = {"test_resume_every_loop.py", "test_seed_independence.py",
                  "test_golden_metrics.py", "test_state_round_trip.py"}
-# Files whose tests share nothing but the compilation cache (no module or session fixture): their
-# tests spread over the workers one by one. Every other file's tests run on one worker, so that
-# its module fixtures are computed once (``--dist loadgroup``, each file its own group).
-SPREAD_FILES = {"test_ant_curriculum.py"}
+# Files, or tests (``file::name``), whose cases share nothing but the compilation cache (no module
+# or session fixture): they spread over the workers one by one (the docs' blocks are separate
+# processes). Every other file's tests run on one worker, so that its module fixtures are computed
+# once (``--dist loadgroup``, each file its own group).
+SPREAD = {"test_ant_curriculum.py", "test_docs.py::test_the_block_runs"}
 
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
     """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
     file that names no test: a renamed test must not fall out of both tiers' bookkeeping. Puts
-    each test of a file outside ``SPREAD_FILES`` in its worker group: its variant's in
+    each test outside ``SPREAD`` in its worker group: its variant's in
     ``VARIANT_FILES``, else its file's."""
     from tiers import MOVED
     files, matched = set(), set()
@@ -69,12 +70,12 @@ def pytest_collection_modifyitems(config, items):
         nodeid = item.nodeid.removeprefix("tests/")
         file = nodeid.split("::", 1)[0]
         files.add(file)
+        base = nodeid.split("[", 1)[0]
         variant = getattr(item, "callspec", None) and item.callspec.params.get("variant")
         if file in VARIANT_FILES and variant is not None:
             item.add_marker(pytest.mark.xdist_group(f"variant {variant.id}"))
-        elif file not in SPREAD_FILES | VARIANT_FILES:
+        elif not {file, base} & (SPREAD | VARIANT_FILES):
             item.add_marker(pytest.mark.xdist_group(file))
-        base = nodeid.split("[", 1)[0]
         for key in (nodeid, base):
             if key in MOVED:
                 item.add_marker(pytest.mark.slow)
