@@ -7,12 +7,15 @@ Real signals, in fresh processes, on the maze: PAIRED+REJECT+GRAD (the default t
 (``-m slow``), stopped by SIGTERM, continued with the command zone prints, then killed by SIGKILL
 and resumed again. Every variant that spans the teacher table (``variants.SPANNING``: each
 algorithm's every ZONE variant on the first world of each kind of loop, its richest on every other
-world; ``-m slow``) runs the same command line in the test's own process and
-dies at the same moment: an exception that nothing in zone handles, raised where SIGKILL lands,
-so the run's files are left as a killed process leaves them (what happens to the process itself
-is the signal tests' subject), and each variant's programs compile once, not in three
-processes."""
+world; ``-m slow``) runs the same command line in the test's own process, and its run directory
+is copied the moment SIGKILL would land: the files a killed process leaves (what is on disk;
+the lock's ``flock`` is not copied, as a dead process's is dropped), while the run goes on to
+be the uninterrupted reference. The copy is then resumed. What happens to the process itself is
+the signal tests' subject; here each variant's programs compile twice, not in three processes
+(a goal domain's MuJoCo programs hold host callbacks, which JAX's persistent cache never keeps,
+so each run compiles them anew)."""
 
+import shutil
 import signal
 
 import jax
@@ -30,11 +33,6 @@ QUIET = ("--no-progress", "--no-gifs")
 # Through both real faults, one after the other: the paper's main experiment (the default tier),
 # and GRAD-only, whose teacher is PAIRED's.
 THROUGH_BOTH_FAULTS = (Variant("paired", "maze", "reject+grad"), Variant("grad-only", "maze", "none"))
-
-
-class Died(BaseException):
-    """SIGKILL in the test's own process: the run stops where it is and nothing in zone
-    handles it (a ``BaseException``, as the signal would be if it could be caught)."""
 
 
 def uninterrupted(variant: Variant, run_dir) -> list[dict]:
@@ -59,24 +57,22 @@ def kill_then_resume(args: list[str], run_dir, rows: int) -> None:
     assert resumed.returncode == 0, resumed.stderr
 
 
-def die_in_process_then_resume(monkeypatch, args: list[str], run_dir, rows: int) -> None:
-    """``zone train ARGS`` in this process, dead the moment its log holds ``rows`` rows (after
-    that update's row, before its checkpoint: the moment ``kill_at.py`` sends SIGKILL), then the
-    same command plus ``--resume`` to the end."""
+def run_copying_the_killed_files(monkeypatch, args: list[str], run_dir, killed_dir,
+                                 rows: int) -> None:
+    """``zone train ARGS`` in this process, to the end, its run directory copied to
+    ``killed_dir`` the moment its log holds ``rows`` rows (after that update's row, before its
+    checkpoint: the moment ``kill_at.py`` sends SIGKILL)."""
     append = files.MetricsLog.append
 
-    def append_then_die(log, new_rows):
+    def append_then_copy(log, new_rows):
         append(log, new_rows)
-        if log.path.name == files.METRICS_NAME and len(log.read()) >= rows:
-            raise Died
+        if (log.path == run_dir / files.METRICS_NAME and len(log.read()) == rows
+                and not killed_dir.exists()):
+            shutil.copytree(run_dir, killed_dir)
 
     with monkeypatch.context() as patched:
-        patched.setattr(files.MetricsLog, "append", append_then_die)
-        with pytest.raises(Died):
-            cli.main(["train", *args])
-    assert len(rows_of(run_dir)) == rows
-    assert 1 <= checkpoint_update(run_dir) < rows
-    assert cli.main(["train", *args, "--resume"]) == 0
+        patched.setattr(files.MetricsLog, "append", append_then_copy)
+        assert cli.main(["train", *args, "--run-dir", str(run_dir)]) == 0
 
 
 @pytest.fixture
@@ -90,13 +86,16 @@ def fresh_programs():
 @pytest.mark.parametrize("variant", [pytest.param(v, id=v.id) for v in SPANNING])
 def test_a_killed_run_resumes_to_the_uninterrupted_metrics(variant, tmp_path, monkeypatch,
                                                            fresh_programs):
-    reference = uninterrupted(variant, tmp_path / "uninterrupted")
+    args = [*cli_flags(tiny(variant, UPDATES)), *QUIET]
+    run_dir, killed = tmp_path / "uninterrupted", tmp_path / "killed"
+    run_copying_the_killed_files(monkeypatch, args, run_dir, killed, rows=3)
+    reference = rows_of(run_dir)
     assert len(reference) == UPDATES
-    run_dir = tmp_path / "killed"
-    die_in_process_then_resume(
-        monkeypatch, [*cli_flags(tiny(variant, UPDATES)), "--run-dir", str(run_dir), *QUIET],
-        run_dir, rows=3)
-    assert rows_of(run_dir) == reference
+    # Killed with its log past its last checkpoint: resume must cut the log back.
+    assert len(rows_of(killed)) == 3
+    assert 1 <= checkpoint_update(killed) < 3
+    assert cli.main(["train", *args, "--run-dir", str(killed), "--resume"]) == 0
+    assert rows_of(killed) == reference
 
 
 @pytest.mark.parametrize("variant", THROUGH_BOTH_FAULTS, ids=lambda v: v.id)

@@ -22,7 +22,6 @@ from zone.run.config import to_dict
 from zone.run.files import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from zone.run.train import Trainer, build_curriculum
 
-UPDATES = 2  # the run's last checkpoint is the state after its second update
 # Run for real in the default tier: the pairs whose golden runs the default tier compiles.
 RUN_IN_DEFAULT_TIER = {"paired-maze-reject+grad", "goalgan-point-umaze-reject"}
 
@@ -47,12 +46,14 @@ def assert_same_state(restored, saved):
     pytest.param(v, id=v.id, marks=() if v.id in RUN_IN_DEFAULT_TIER else pytest.mark.slow)
     for v in PAIRS])
 def test_the_state_after_updates_restores_into_a_fresh_template(variant, tmp_path):
-    config = tiny(variant, UPDATES)
+    # tiny's run length, the resume matrix's: the goal domains' chunk depends on it, and the
+    # same length compiles the same chunk. Its last checkpoint is the state after its last update.
+    config = tiny(variant)
     trainer = Trainer(config, tmp_path, progress=False)
     trainer.run()
     template = build_curriculum(config).init(jax.random.PRNGKey(config.seed))
     restored, update = load_checkpoint(tmp_path / CHECKPOINT_NAME, template, to_dict(config))
-    assert update == UPDATES
+    assert update == config.rounds
     assert_same_state(restored, trainer.state)
 
 
