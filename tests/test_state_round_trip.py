@@ -10,7 +10,8 @@ does not match the template a resumed run builds. That is how PAIRED's runs coul
 
 The state after updates is the trainer's own, from the compiled chunk the variant's golden and
 resume checks run (``conftest.py`` runs a variant's checks on one worker, so it compiles once),
-for every pair in the exhaustive tier (``-m slow``); the tree, shapes and dtypes of the state
+for every pair in the exhaustive tier (``-m slow``; by default the maze's resume through both
+faults restores such a state); the tree, shapes and dtypes of the state
 after one update come from ``jax.eval_shape`` (no compilation) for every pair in both tiers."""
 
 import jax
@@ -22,8 +23,6 @@ from zone.run.config import to_dict
 from zone.run.files import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from zone.run.train import Trainer, build_curriculum
 
-# Run for real in the default tier: the pairs whose golden runs the default tier compiles.
-RUN_IN_DEFAULT_TIER = {"paired-maze-reject+grad", "goalgan-point-umaze-reject"}
 
 
 def described(tree) -> list[tuple[str, tuple, str]]:
@@ -42,9 +41,10 @@ def assert_same_state(restored, saved):
                                       err_msg=jax.tree_util.keystr(path))
 
 
-@pytest.mark.parametrize("variant", [
-    pytest.param(v, id=v.id, marks=() if v.id in RUN_IN_DEFAULT_TIER else pytest.mark.slow)
-    for v in PAIRS])
+# With ``-m slow``: by default the SIGTERM-then-SIGKILL resume of PAIRED+REJECT+GRAD on the maze
+# (``test_resume_every_loop.py``) restores a state after updates and continues it to the same numbers.
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", PAIRS, ids=lambda v: v.id)
 def test_the_state_after_updates_restores_into_a_fresh_template(variant, tmp_path):
     # tiny's run length, the resume matrix's: the goal domains' chunk depends on it, and the
     # same length compiles the same chunk. Its last checkpoint is the state after its last update.
