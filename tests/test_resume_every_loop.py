@@ -11,9 +11,9 @@ world; ``-m slow``) runs the same command line in the test's own process, and it
 is copied the moment SIGKILL would land: the files a killed process leaves (what is on disk;
 the lock's ``flock`` is not copied, as a dead process's is dropped), while the run goes on to
 be the uninterrupted reference. The copy is then resumed. What happens to the process itself is
-the signal tests' subject; here each variant's programs compile twice, not in three processes
-(a goal domain's MuJoCo programs hold host callbacks, which JAX's persistent cache never keeps,
-so each run compiles them anew)."""
+the signal tests' subject; here each variant's programs are built by two trainers in one
+process, not by three processes: the second loads them from the compilation cache, except a
+goal domain's MuJoCo programs, whose host callbacks JAX's persistent cache never keeps."""
 
 import shutil
 import signal
@@ -44,14 +44,19 @@ def checkpoint_update(run_dir) -> int:
     return read_checkpoint_header(run_dir / CHECKPOINT_NAME)[0]["update"]
 
 
+def assert_killed_past_its_checkpoint(run_dir, rows: int) -> None:
+    """The run died with ``rows`` rows in its log, past its last checkpoint: resume must cut
+    the log back."""
+    assert len(rows_of(run_dir)) == rows
+    assert 1 <= checkpoint_update(run_dir) < rows
+
+
 def kill_then_resume(args: list[str], run_dir, rows: int) -> None:
     """Kills ``zone train ARGS`` the moment its log holds ``rows`` rows, then resumes it with
     the same command plus ``--resume`` (where not already there) to the end."""
     killed = train_until("SIGKILL", rows, *args)
     assert killed.returncode == -signal.SIGKILL, killed.stderr
-    # It died with its log past its last checkpoint: resume must cut the log back.
-    assert len(rows_of(run_dir)) == rows
-    assert 1 <= checkpoint_update(run_dir) < rows
+    assert_killed_past_its_checkpoint(run_dir, rows)
     again = args if "--resume" in args else [*args, "--resume"]
     resumed = zone_train(*again)
     assert resumed.returncode == 0, resumed.stderr
@@ -91,9 +96,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_metrics(variant, tmp_path, mo
     run_copying_the_killed_files(monkeypatch, args, run_dir, killed, rows=3)
     reference = rows_of(run_dir)
     assert len(reference) == UPDATES
-    # Killed with its log past its last checkpoint: resume must cut the log back.
-    assert len(rows_of(killed)) == 3
-    assert 1 <= checkpoint_update(killed) < 3
+    assert_killed_past_its_checkpoint(killed, rows=3)
     assert cli.main(["train", *args, "--run-dir", str(killed), "--resume"]) == 0
     assert rows_of(killed) == reference
 

@@ -24,7 +24,6 @@ from zone.run.files import CHECKPOINT_NAME, load_checkpoint, save_checkpoint
 from zone.run.train import Trainer, build_curriculum
 
 
-
 def described(tree) -> list[tuple[str, tuple, str]]:
     """Each leaf of ``tree`` as (path, shape, dtype)."""
     return [(jax.tree_util.keystr(path), tuple(np.shape(leaf)), str(leaf.dtype))
@@ -41,13 +40,14 @@ def assert_same_state(restored, saved):
                                       err_msg=jax.tree_util.keystr(path))
 
 
-# With ``-m slow``: by default the SIGTERM-then-SIGKILL resume of PAIRED+REJECT+GRAD on the maze
-# (``test_resume_every_loop.py``) restores a state after updates and continues it to the same numbers.
+# Exhaustive tier only: by default the SIGTERM-then-SIGKILL resume of PAIRED+REJECT+GRAD on the
+# maze (``test_resume_every_loop.py``) restores a state after updates and continues it to the same
+# numbers.
 @pytest.mark.slow
 @pytest.mark.parametrize("variant", PAIRS, ids=lambda v: v.id)
 def test_the_state_after_updates_restores_into_a_fresh_template(variant, tmp_path):
-    # tiny's run length, the resume matrix's: the goal domains' chunk depends on it, and the
-    # same length compiles the same chunk. Its last checkpoint is the state after its last update.
+    # tiny's config, the golden and resume checks' too: the same chunk, compiled once where the
+    # cache can keep it. The run's last checkpoint is the state after its last update.
     config = tiny(variant)
     trainer = Trainer(config, tmp_path, progress=False)
     trainer.run()
