@@ -6,7 +6,18 @@ out.
 Each test file's compiled programs are let go when the file ends. A loaded program holds about
 150 memory maps, and a test worker that kept every program it met reached the kernel's limit
 (vm.max_map_count, 65,530): LLVM then could not allocate a program's code and the worker died
-("Unable to allocate section memory", an abort or a segmentation fault)."""
+("Unable to allocate section memory", an abort or a segmentation fault).
+
+The default tier (``-m 'not slow'``, the ``addopts``) compiles with ``TEST_XLA_FLAGS``: LLVM's
+optimisation level 1 and XLA's older loop emitters for fused operations, not XLA's defaults. The
+programs are the same (XLA's own passes are unchanged) and take about half as long to compile;
+their floats may differ from a user's build in the last bits. The checks against numbers a
+user's build recorded (marked ``production_compile``) therefore run in a pytest process of their
+own compiled as users' runs are, and so does every other selection (``-m slow``, ``-m ''``) or
+``ZONE_TEST_XLA=production``. Level 0 would compile faster still, but its programs turn SAC's
+parameters NaN where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same
+program runs op by op): a compiler fault, so not used. Where this JAX does not know the flags,
+the tier compiles as users do."""
 
 import gc
 import os
@@ -23,6 +34,54 @@ from zone import enable_compilation_cache
 os.environ.setdefault("ZONE_JAX_CACHE_MIN_SECONDS", "0")
 enable_compilation_cache()
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=1 --xla_cpu_use_fusion_emitters=false"
+DEFAULT_TIER = "not slow"
+# What the user set, kept before the default tier adds its flags (the workers inherit both).
+os.environ.setdefault("ZONE_USERS_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
+
+
+def compiles_as_users_do(config) -> bool:
+    return (config.getoption("markexpr") != DEFAULT_TIER
+            or os.environ.get("ZONE_TEST_XLA") == "production"
+            or not flags_are_known())
+
+
+def flags_are_known() -> bool:
+    """Whether this JAX accepts ``TEST_XLA_FLAGS`` (XLA aborts a process on a flag it does not
+    know): asked once, of a process of its own, and the answer passed on to the workers."""
+    if "ZONE_TEST_XLA_FLAGS_KNOWN" not in os.environ:
+        probe = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; jnp.zeros(1) + 1"],
+                               env={**os.environ, "XLA_FLAGS": TEST_XLA_FLAGS},
+                               capture_output=True)
+        os.environ["ZONE_TEST_XLA_FLAGS_KNOWN"] = str(int(probe.returncode == 0))
+    return os.environ["ZONE_TEST_XLA_FLAGS_KNOWN"] == "1"
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "production_compile: compares numbers a user's build "
+                            "recorded: runs in a process compiled as users' runs are")
+    if not compiles_as_users_do(config):
+        # Read when JAX first starts its backend, after this; the tests' own processes inherit it.
+        os.environ["XLA_FLAGS"] = f"{os.environ['ZONE_USERS_XLA_FLAGS']} {TEST_XLA_FLAGS}".strip()
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_pyfunc_call(pyfuncitem):
+    """A ``production_compile`` test in the default tier runs as its own pytest process with the
+    user's XLA flags (its fixtures here are made, then not used)."""
+    if pyfuncitem.get_closest_marker("production_compile") is None or \
+            compiles_as_users_do(pyfuncitem.config):
+        return None
+    env = {name: value for name, value in os.environ.items() if not name.startswith("PYTEST_")}
+    env.update(XLA_FLAGS=os.environ["ZONE_USERS_XLA_FLAGS"], ZONE_TEST_XLA="production")
+    result = subprocess.run([sys.executable, "-m", "pytest", pyfuncitem.nodeid, "-n", "0", "-q",
+                             "-p", "no:cacheprovider"],
+                            cwd=pyfuncitem.config.rootpath, env=env, capture_output=True, text=True)
+    if result.returncode != 0:
+        pytest.fail(f"in a process compiled as users' runs are:\n{result.stdout[-6000:]}"
+                    f"{result.stderr[-2000:]}", pytrace=False)
+    return True
 
 
 @pytest.fixture(scope="session")

@@ -22,6 +22,7 @@ VARIANTS = (Variant("paired", "maze", "reject+grad"), Variant("goalgan", "point-
             Variant("paired", "point-mass", "none"), Variant("goalgan", "point-mass", "none"))
 
 
+@pytest.mark.production_compile
 @pytest.mark.parametrize("variant", [
     pytest.param(v, id=v.id, marks=() if v.id in DEFAULT_TIER else pytest.mark.slow)
     for v in VARIANTS])

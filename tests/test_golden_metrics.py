@@ -15,6 +15,7 @@ def test_every_golden_variant_has_its_file():
     assert not missing, f"no golden file for {missing}: python tests/golden.py record ..."
 
 
+@pytest.mark.production_compile
 @pytest.mark.parametrize("variant", [
     pytest.param(v, id=v.id, marks=() if v.id in DEFAULT_TIER else pytest.mark.slow)
     for v in GOLDEN_VARIANTS])
