@@ -121,17 +121,21 @@ SPREAD = {"test_ant_curriculum.py", "test_docs.py::test_the_block_runs"}
 def pytest_collection_modifyitems(config, items):
     """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
     file that names no test: a renamed test must not fall out of both tiers' bookkeeping. Puts
-    each test outside ``SPREAD`` in its worker group: its variant's in
-    ``VARIANT_FILES``, else its file's."""
+    each test outside ``SPREAD`` in its worker group: in the default tier the
+    ``production_compile`` tests' (their processes share the cache of users' flags), else its
+    variant's in ``VARIANT_FILES``, else its file's."""
     from tiers import MOVED
     files, matched = set(), set()
+    apart = not compiles_as_users_do(config)
     for item in items:
         nodeid = item.nodeid.removeprefix("tests/")
         file = nodeid.split("::", 1)[0]
         files.add(file)
         base = nodeid.split("[", 1)[0]
         variant = getattr(item, "callspec", None) and item.callspec.params.get("variant")
-        if file in VARIANT_FILES and variant is not None:
+        if apart and item.get_closest_marker("production_compile") is not None:
+            item.add_marker(pytest.mark.xdist_group("compiled as users' runs are"))
+        elif file in VARIANT_FILES and variant is not None:
             item.add_marker(pytest.mark.xdist_group(f"variant {variant.id}"))
         elif not {file, base} & (SPREAD | VARIANT_FILES):
             item.add_marker(pytest.mark.xdist_group(file))
