@@ -42,6 +42,8 @@ os.environ.setdefault("ZONE_USERS_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
 
 
 def compiles_as_users_do(config) -> bool:
+    """Whether this selection compiles with the user's XLA flags alone (anything but the default
+    tier, or ``ZONE_TEST_XLA=production``, or a JAX that does not know ``TEST_XLA_FLAGS``)."""
     return (config.getoption("markexpr") != DEFAULT_TIER
             or os.environ.get("ZONE_TEST_XLA") == "production"
             or not flags_are_known())
