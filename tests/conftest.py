@@ -9,15 +9,15 @@ Each test file's compiled programs are let go when the file ends. A loaded progr
 ("Unable to allocate section memory", an abort or a segmentation fault).
 
 The default tier (``-m 'not slow'``, the ``addopts``) compiles with ``TEST_XLA_FLAGS``: LLVM's
-optimisation level 1 and XLA's older loop emitters for fused operations, not XLA's defaults. The
-programs are the same (XLA's own passes are unchanged) and take about half as long to compile;
-their floats may differ from a user's build in the last bits. The checks against numbers a
-user's build recorded (marked ``production_compile``) therefore run in a pytest process of their
-own compiled as users' runs are, and so does every other selection (``-m slow``, ``-m ''``) or
-``ZONE_TEST_XLA=production``. Level 0 would compile faster still, but its programs turn SAC's
-parameters NaN where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same
-program runs op by op): a compiler fault, so not used. Where this JAX does not know the flags,
-the tier compiles as users do."""
+optimisation level 1 and XLA's older loop emitters for fused operations, not XLA's defaults. XLA
+optimises the same programs the same way; only their machine code is emitted differently, in about
+half the time, with floats that may differ from a user's build in the last bits. The checks against
+numbers a user's build recorded (marked ``production_compile``) therefore run in a pytest process
+of their own compiled as users' runs are, and so does every other selection (``-m slow``, ``-m
+''``) or ``ZONE_TEST_XLA=production``. Level 0 would compile faster still, but its programs turn
+SAC's parameters NaN where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same
+program runs op by op): a compiler fault, so not used. Where this JAX does not know the flags, the
+tier compiles as users do."""
 
 import gc
 import os
