@@ -109,7 +109,9 @@ def release_compiled_programs():
 # Files of the checks every variant gets (``tests/variants.py``): a variant's tests in any of them
 # run on one worker, one after another, so that its program compiles once and the others load it
 # from the compilation cache (the golden run, the resume matrix's and the state's round trip
-# compile the same chunk). Each variant is its own group; their tests without a variant spread.
+# compile the same chunk; in the default tier the golden runs are compiled apart, with users'
+# flags, in a group of their own). Each variant is its own group; their tests without a variant
+# spread.
 VARIANT_FILES = {"test_resume_every_loop.py", "test_seed_independence.py",
                  "test_golden_metrics.py", "test_state_round_trip.py"}
 # Files, or tests (``file::name``), whose cases share nothing but the compilation cache (no module
