@@ -3,8 +3,9 @@
 compiles: the suite compiles thousands of small ones, which the command line's threshold leaves
 out.
 
-Each test file's compiled programs are let go when the file ends. A loaded program holds about
-150 memory maps, and a test worker that kept every program it met reached the kernel's limit
+A worker's compiled programs are let go when it holds half the memory maps the kernel allows. A
+loaded program holds about 150 memory maps (a single operation's, about 5), and a test worker that
+kept every program it met reached the kernel's limit
 (vm.max_map_count, 65,530): LLVM then could not allocate a program's code and the worker died
 ("Unable to allocate section memory", an abort or a segmentation fault).
 
@@ -99,11 +100,40 @@ def reference_run(tmp_path_factory):
     return run_dir
 
 
-@pytest.fixture(autouse=True, scope="module")
+def memory_maps() -> int | None:
+    """How many memory maps this process holds (Linux; None where ``/proc`` does not say)."""
+    try:
+        with open("/proc/self/maps", "rb") as maps:
+            return sum(1 for _ in maps)
+    except OSError:
+        return None
+
+
+def map_limit() -> int:
+    """The kernel's limit on a process's memory maps (``vm.max_map_count``)."""
+    try:
+        with open("/proc/sys/vm/max_map_count") as limit:
+            return int(limit.read())
+    except (OSError, ValueError):
+        return DEFAULT_MAP_LIMIT
+
+
+# Linux's default vm.max_map_count, where the kernel does not say.
+DEFAULT_MAP_LIMIT = 65_530
+# Compiled programs are let go once the worker holds half the maps it may: a test adds far fewer
+# (a whole resume matrix case lets its own go), and until then every test reuses the programs of
+# the tests before it. Letting them go after every file instead cost each file the eager
+# operations of a curriculum's initialisation again, lowered and fetched from the cache anew.
+RELEASE_AT = map_limit() // 2
+
+
+@pytest.fixture(autouse=True)
 def release_compiled_programs():
     yield
-    jax.clear_caches()
-    gc.collect()
+    maps = memory_maps()
+    if maps is None or maps > RELEASE_AT:
+        jax.clear_caches()
+        gc.collect()
 
 
 # Files of the checks every variant gets (``tests/variants.py``): a variant's tests in any of them
