@@ -13,12 +13,13 @@ The default tier (``-m 'not slow'``, the ``addopts``) compiles with ``TEST_XLA_F
 optimisation level 1 and XLA's older loop emitters for fused operations, not XLA's defaults. XLA
 optimises the same programs the same way; only their machine code is emitted differently, in about
 half the time, with floats that may differ from a user's build in the last bits. The checks against
-numbers a user's build recorded (marked ``production_compile``) therefore run in a pytest process
-of their own compiled as users' runs are, and so does every other selection (``-m slow``, ``-m
-''``) or ``ZONE_TEST_XLA=production``. Level 0 would compile faster still, but its programs turn
-SAC's parameters NaN where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same
-program runs op by op): a compiler fault, so not used. Where this JAX does not know the flags, the
-tier compiles as users do."""
+numbers a user's build recorded (the golden files, a checkpoint from before the move) therefore
+compare within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit
+in every other selection (``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which
+compile as users do. Level 0 would compile faster still, but its programs turn SAC's parameters NaN
+where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same program runs op by
+op): a compiler fault, so not used. Where this JAX does not know the flags, the tier compiles as
+users do."""
 
 import gc
 import os
@@ -62,29 +63,21 @@ def flags_are_known() -> bool:
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "production_compile: compares numbers a user's build "
-                            "recorded: runs in a process compiled as users' runs are")
     if not compiles_as_users_do(config):
         # Read when JAX first starts its backend, after this; the tests' own processes inherit it.
         os.environ["XLA_FLAGS"] = f"{os.environ['ZONE_USERS_XLA_FLAGS']} {TEST_XLA_FLAGS}".strip()
 
 
-@pytest.hookimpl(tryfirst=True)
-def pytest_pyfunc_call(pyfuncitem):
-    """A ``production_compile`` test in the default tier runs as its own pytest process with the
-    user's XLA flags (its fixtures here are made, then not used)."""
-    if pyfuncitem.get_closest_marker("production_compile") is None or \
-            compiles_as_users_do(pyfuncitem.config):
-        return None
-    env = {name: value for name, value in os.environ.items() if not name.startswith("PYTEST_")}
-    env.update(XLA_FLAGS=os.environ["ZONE_USERS_XLA_FLAGS"], ZONE_TEST_XLA="production")
-    result = subprocess.run([sys.executable, "-m", "pytest", pyfuncitem.nodeid, "-n", "0", "-q",
-                             "-p", "no:cacheprovider"],
-                            cwd=pyfuncitem.config.rootpath, env=env, capture_output=True, text=True)
-    if result.returncode != 0:
-        pytest.fail(f"in a process compiled as users' runs are:\n{result.stdout[-6000:]}"
-                    f"{result.stderr[-2000:]}", pytrace=False)
-    return True
+# How far the test flags moved a recorded run's metrics (the default golden runs and the resumed
+# checkpoint of before the move: at most 8e-8 relative, 3.1e-6 absolute on a policy loss near 0).
+TEST_FLAGS_TOLERANCE = {"rtol": 1e-4, "atol": 1e-5}
+
+
+@pytest.fixture
+def recorded_numbers(request):
+    """How to compare metrics with those a user's build recorded: ``{}`` (bit for bit) where
+    this selection compiles as users do, else ``TEST_FLAGS_TOLERANCE``."""
+    return {} if compiles_as_users_do(request.config) else TEST_FLAGS_TOLERANCE
 
 
 @pytest.fixture(scope="session")
@@ -132,18 +125,21 @@ def release_compiled_programs():
     yield
     maps = memory_maps()
     if maps is None or maps > RELEASE_AT:
+        # Imported here, not above: zone's modules are imported after pytest_configure.
+        from zone.run.train import forget_programs
+        forget_programs()
         jax.clear_caches()
         gc.collect()
 
 
 # Files of the checks every variant gets (``tests/variants.py``): a variant's tests in any of them
 # run on one worker, one after another, so that its program compiles once and the others load it
-# from the compilation cache (the golden run, the resume matrix's and the state's round trip
-# compile the same chunk; in the default tier the golden runs are compiled apart, with users'
-# flags, in a group of their own). Each variant is its own group; their tests without a variant
+# from the compilation cache (the golden run, the resume matrix's, the state's round trip and
+# the checkpoint from before the move compile the same chunk). Each variant is its own group; their tests without a variant
 # spread.
 VARIANT_FILES = {"test_resume_every_loop.py", "test_seed_independence.py",
-                 "test_golden_metrics.py", "test_state_round_trip.py"}
+                 "test_golden_metrics.py", "test_state_round_trip.py",
+                 "test_checkpoints_before_the_move.py"}
 # Files, or tests (``file::name``), whose cases share nothing but the compilation cache (no module
 # or session fixture): they spread over the workers one by one (the docs' blocks are separate
 # processes). Every other file's tests run on one worker, so that its module fixtures are computed
@@ -155,21 +151,17 @@ SPREAD = {"test_ant_curriculum.py", "test_docs.py::test_the_block_runs"}
 def pytest_collection_modifyitems(config, items):
     """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
     file that names no test: a renamed test must not fall out of both tiers' bookkeeping. Puts
-    each test outside ``SPREAD`` in its worker group: in the default tier the
-    ``production_compile`` tests' (their processes share the cache of users' flags), else its
-    variant's in ``VARIANT_FILES``, else its file's."""
+    each test outside ``SPREAD`` in its worker group: its variant's in ``VARIANT_FILES``, else
+    its file's."""
     from tiers import MOVED
     files, matched = set(), set()
-    apart = not compiles_as_users_do(config)
     for item in items:
         nodeid = item.nodeid.removeprefix("tests/")
         file = nodeid.split("::", 1)[0]
         files.add(file)
         base = nodeid.split("[", 1)[0]
         variant = getattr(item, "callspec", None) and item.callspec.params.get("variant")
-        if apart and item.get_closest_marker("production_compile") is not None:
-            item.add_marker(pytest.mark.xdist_group("compiled as users' runs are"))
-        elif file in VARIANT_FILES and variant is not None:
+        if file in VARIANT_FILES and variant is not None:
             item.add_marker(pytest.mark.xdist_group(f"variant {variant.id}"))
         elif not {file, base} & (SPREAD | VARIANT_FILES):
             item.add_marker(pytest.mark.xdist_group(file))

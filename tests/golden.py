@@ -46,14 +46,17 @@ def read_golden(variant: Variant) -> list[dict]:
     return [json.loads(line) for line in golden_path(variant).read_text().splitlines()]
 
 
-def differences(got: list[dict], want: list[dict]) -> list[str]:
-    """Every value that differs, in words (empty when every value is equal)."""
+def differences(got: list[dict], want: list[dict], rtol: float = 0.0, atol: float = 0.0
+                ) -> list[str]:
+    """Every value that differs, in words (empty when every value is equal): numbers further
+    apart than ``atol + rtol * |wanted|``, anything else not equal."""
     out = [f"{len(got)} rows, the golden file has {len(want)}"] if len(got) != len(want) else []
     for g, w in zip(got, want):
         for key in sorted(g.keys() | w.keys()):
-            if g.get(key) != w.get(key):
-                out.append(f"update {w.get('update')}: {key} is {g.get(key)!r}, "
-                           f"golden {w.get(key)!r}")
+            a, b = g.get(key), w.get(key)
+            numbers = all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (a, b))
+            if a != b and not (numbers and abs(a - b) <= atol + rtol * abs(b)):
+                out.append(f"update {w.get('update')}: {key} is {a!r}, golden {b!r}")
     return out
 
 

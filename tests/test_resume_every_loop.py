@@ -26,7 +26,7 @@ from variants import SPANNING, Variant, cli_flags, printed_resume_command, rows_
 from zone import cli
 from zone.run import files
 from zone.run.files import CHECKPOINT_NAME, read_checkpoint_header
-from zone.run.train import Trainer
+from zone.run.train import Trainer, forget_programs
 
 UPDATES = 6   # a checkpoint every 2 updates, one update per chunk (variants.EVERY_RUN)
 QUIET = ("--no-progress", "--no-gifs")
@@ -85,6 +85,7 @@ def fresh_programs():
     """Each variant's programs let go after its test: one file holds every variant's, more
     than a process can keep mapped (conftest.py)."""
     yield
+    forget_programs()
     jax.clear_caches()
 
 

@@ -23,7 +23,7 @@ from zone.run.train import TIMING_FIELDS, Trainer
 from zone.teachers.dr import DomainRandomisation
 
 from command_line import as_a_process, in_process
-from variants import TINY_FLAGS
+from variants import TINY_FLAGS, Variant, rows_of, tiny
 
 TINY = TINY_FLAGS
 
@@ -44,6 +44,24 @@ def test_same_seed_same_metrics(reference_run, tmp_path, capsys):
     other = tmp_path / "other"
     assert in_process(capsys, "train", *TINY, "--seed", "1", "--run-dir", str(other)).returncode == 0
     assert without_timing(MetricsLog(other / "metrics.jsonl").read()) != without_timing(first)
+
+
+def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path):
+    config = tiny(Variant("dr", "maze", "reject"), 2)
+    Trainer(config, tmp_path / "first", progress=False).run()
+    compiled = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, seconds, fun_name="", **_: compiled.append(fun_name)
+        if event.endswith("backend_compile_duration") else None)
+    other_seed = Trainer(replace_nested(config, {"seed": 1}), tmp_path / "second", progress=False)
+    other_seed.run()
+    # Neither the chunk of updates nor the held-out evaluation is compiled again (the eager
+    # initialisation's LSTM scan is: each initialisation traces a scan of its own).
+    assert "jit(chunk)" not in compiled and "jit(run_episodes)" not in compiled, compiled
+    assert rows_of(tmp_path / "second") != rows_of(tmp_path / "first")
+    # Another config is another loop.
+    assert Trainer(replace_nested(config, {"num_levels": 2}), tmp_path / "third",
+                   progress=False).curriculum is not other_seed.curriculum
 
 
 def test_run_directory_layout(reference_run):

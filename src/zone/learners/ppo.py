@@ -29,6 +29,7 @@ minibatches split the environments.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Any, Callable, Literal
 
@@ -92,7 +93,11 @@ def learning_rate(config: PPOConfig) -> float | optax.Schedule:
     return linear
 
 
+@functools.lru_cache(maxsize=None)
 def make_optimizer(config: PPOConfig) -> optax.GradientTransformation:
+    """The config's optimiser: one object per config (a config is a frozen dataclass), so that
+    every state a loop initialises has the same tree, its optimiser's functions included, and
+    one compiled program takes them all."""
     return optax.chain(
         optax.clip_by_global_norm(config.max_grad_norm),
         optax.adam(learning_rate(config), eps=config.adam_eps),

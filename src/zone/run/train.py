@@ -37,7 +37,63 @@ TIMING_FIELDS = ("sps", "time")
 # Names a user may import from here: the factory's and the guards' (their homes are
 # ``zone.run.loops`` and ``zone.run.guards``), the seed folders'.
 __all__ = ["Trainer", "build_curriculum", "updates_for", "seed_dir", "NonFiniteError",
-           "RunInterrupted", "RESUMABLE_CHANGES", "TIMING_FIELDS", "finite_leaves"]
+           "RunInterrupted", "RESUMABLE_CHANGES", "TIMING_FIELDS", "finite_leaves",
+           "forget_programs"]
+
+
+class _Programs:
+    """The loops this process has built, by config, and each loop's compiled programs, so that
+    Trainers of one config (a sweep's seeds run one after another, a run and its resume, a
+    test's reference run and the run it checks) trace and compile its programs once. A loop is
+    built from its config with the seed set to 0: the seed draws only the initial state, never
+    a program. The ``KEPT`` loops used last are kept; ``forget_programs`` lets all of them go."""
+
+    KEPT = 4
+
+    def __init__(self):
+        self.loops: dict[str, object] = {}
+        self.compiled: dict[tuple, object] = {}
+
+    def loop(self, config: TrainConfig):
+        key = json.dumps(config_lib.to_dict(dataclasses.replace(config, seed=0)), sort_keys=True,
+                         default=str)
+        loop = self.loops.pop(key, None)
+        if loop is None:
+            loop = build_curriculum(dataclasses.replace(config, seed=0))
+        self.loops[key] = loop
+        for old in list(self.loops)[:-self.KEPT]:
+            self._drop(self.loops.pop(old))
+        return loop
+
+    def program(self, loop, name, state, build):
+        """``build()`` (a function of the state) compiled for ``state``'s shapes, once per loop
+        that this process keeps (a loop it does not keep, as a test's wrapped one, is compiled
+        each time it is asked: its Trainer keeps the program)."""
+        kept = any(loop is known for known in self.loops.values())
+        key = (id(loop), name, jax.tree_util.tree_structure(state),
+               tuple((leaf.shape, leaf.dtype) for leaf in jax.tree_util.tree_leaves(state)))
+        if kept and key in self.compiled:
+            return self.compiled[key]
+        program = jax.jit(build()).lower(state).compile()
+        if kept:
+            self.compiled[key] = program
+        return program
+
+    def _drop(self, loop) -> None:
+        for key in [k for k in self.compiled if k[0] == id(loop)]:
+            del self.compiled[key]
+
+    def forget(self) -> None:
+        self.loops.clear()
+        self.compiled.clear()
+
+
+_PROGRAMS = _Programs()
+
+
+def forget_programs() -> None:
+    """Lets go of the loops and compiled programs this process keeps for its next Trainers."""
+    _PROGRAMS.forget()
 
 
 def _every_chunks(updates: int, chunk: int) -> int:
@@ -70,10 +126,10 @@ class Trainer:
         else:
             self.runs = [SeedRun(config, run_dir)]
         self.kind = kind(config)
-        self.curriculum = build_curriculum(config)
+        self.curriculum = _PROGRAMS.loop(config)
         self.num_updates = updates_for(config, self.curriculum)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
-        self._compiled: dict[int | str, object] = {}
+        self._compiled: dict[tuple, object] = {}
         self._locks = [FolderLock(run.run_dir, "zone train") for run in self.runs]
         try:
             for lock in self._locks:
@@ -118,11 +174,7 @@ class Trainer:
                                   f"each seed_<n> directory on its own")
         if not self.batched:
             return started[0][0], started[0][1]
-        # Stacked leaf by leaf under the first seed's structure: each eager initialisation
-        # builds its own optimiser, whose functions (pytree metadata) then differ between seeds.
-        leaves = [jax.tree_util.tree_leaves(state) for state, _ in started]
-        stacked = [jnp.stack(xs) for xs in zip(*leaves)]
-        return (jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(started[0][0]), stacked),
+        return (jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *(s for s, _ in started)),
                 updates.pop())
 
     # -- the loop -----------------------------------------------------------------------------
@@ -230,25 +282,34 @@ class Trainer:
         every = getattr(self.curriculum, "refresh_every", None)
         if not every or update % every:
             return {}, 0.0
-        if "refresh" not in self._compiled:
-            refresh = jax.vmap(self.curriculum.refresh) if self.batched else self.curriculum.refresh
-            self._compiled["refresh"] = jax.jit(refresh).lower(self.state).compile()
+        curriculum, batched = self.curriculum, self.batched
+        refresh = self._program("refresh", lambda: (
+            jax.vmap(curriculum.refresh) if batched else curriculum.refresh))
         started = time.perf_counter()
-        self.state, metrics = self._compiled["refresh"](self.state)
+        self.state, metrics = refresh(self.state)
         metrics = jax.device_get(metrics)
         return metrics, time.perf_counter() - started
 
     def _compile(self, length: int):
         """The compiled chunk of ``length`` updates (compiled once, so ``sps`` excludes it),
         returning (state, metrics, tasks, whether each float array of the state is finite)."""
-        if length not in self._compiled:
+        curriculum, batched = self.curriculum, self.batched
+
+        def build():
             def chunk(state):
-                state, metrics, tasks = self.curriculum.run(state, num_updates=length)
+                state, metrics, tasks = curriculum.run(state, num_updates=length)
                 return state, metrics, tasks, finite_leaves(state)
-            if self.batched:
-                chunk = jax.vmap(chunk)
-            self._compiled[length] = jax.jit(chunk).lower(self.state).compile()
-        return self._compiled[length]
+            return jax.vmap(chunk) if batched else chunk
+
+        return self._program(("chunk", length), build)
+
+    def _program(self, name, build):
+        """``build()`` compiled for the state's shapes, once per Trainer (and once per process
+        where the process keeps the loop, ``_Programs``)."""
+        key = (id(self.curriculum), name)
+        if key not in self._compiled:
+            self._compiled[key] = _PROGRAMS.program(self.curriculum, name, self.state, build)
+        return self._compiled[key]
 
     def evaluate(self, update: int, i: int = 0) -> dict:
         """Held-out evaluation of the i-th seed's protagonist (the loop kind's: solve rates on
