@@ -82,9 +82,9 @@ def recorded_numbers(request):
 
 @pytest.fixture(scope="session")
 def reference_run(tmp_path_factory):
-    """A finished ``zone train`` run of ``variants.TINY_FLAGS`` (200 updates), made once per
-    test worker and shared by the files that read it (the driver's and the run-safety checks):
-    tests copy it before they change it."""
+    """A finished ``zone train`` run of ``variants.TINY_FLAGS`` (200 updates), made once and
+    shared by the files that read it (the driver's and the run-safety checks, one worker's:
+    ``SAME_GROUP``): tests copy it before they change it."""
     from variants import TINY_FLAGS
     run_dir = tmp_path_factory.mktemp("runs") / "reference"
     result = subprocess.run([sys.executable, "-m", "zone.cli", "train", *TINY_FLAGS, "--run-dir",
@@ -145,6 +145,9 @@ VARIANT_FILES = {"test_resume_every_loop.py", "test_seed_independence.py",
 # processes). Every other file's tests run on one worker, so that its module fixtures are computed
 # once (``--dist loadgroup``, each file its own group).
 SPREAD = {"test_ant_curriculum.py", "test_docs.py::test_the_block_runs"}
+# Files that read one session fixture (``reference_run``) run as one group, so that a single
+# worker makes it.
+SAME_GROUP = {"test_run_safety.py": "test_training.py"}
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -152,7 +155,7 @@ def pytest_collection_modifyitems(config, items):
     """Marks ``tiers.MOVED`` slow (before ``-m`` selects), and refuses an entry of a collected
     file that names no test: a renamed test must not fall out of both tiers' bookkeeping. Puts
     each test outside ``SPREAD`` in its worker group: its variant's in ``VARIANT_FILES``, else
-    its file's."""
+    its file's (or the file's it shares a fixture with, ``SAME_GROUP``)."""
     from tiers import MOVED
     files, matched = set(), set()
     for item in items:
@@ -164,7 +167,7 @@ def pytest_collection_modifyitems(config, items):
         if file in VARIANT_FILES and variant is not None:
             item.add_marker(pytest.mark.xdist_group(f"variant {variant.id}"))
         elif not {file, base} & (SPREAD | VARIANT_FILES):
-            item.add_marker(pytest.mark.xdist_group(file))
+            item.add_marker(pytest.mark.xdist_group(SAME_GROUP.get(file, file)))
         for key in (nodeid, base):
             if key in MOVED:
                 item.add_marker(pytest.mark.slow)

@@ -35,6 +35,10 @@ MOVED: dict[str, str] = {
     "test_run_safety.py::test_sigterm_checkpoints_and_the_printed_command_resumes":
         "test_resume_every_loop.py::test_sigterm_then_sigkill_and_the_printed_command_resumes"
         "[paired-maze-reject+grad] (SIGTERM, the printed command, resume)",
+    "test_training.py::test_same_seed_same_metrics":
+        "test_golden_metrics.py's default cases (the same seed gives the numbers recorded) and "
+        "test_training.py::test_trainers_of_one_config_share_its_programs_and_not_its_numbers "
+        "(another seed, other numbers)",
     # -- seeds in one program -------------------------------------------------------------------
     "test_seed_independence.py::test_a_seed_logs_the_same_bits_whichever_seed_shares_its_program":
         "test_seeds.py::test_each_seed_matches_the_seed_run_alone[dr-reject] (a seed "
