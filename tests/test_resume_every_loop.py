@@ -5,7 +5,7 @@ metrics of the run never interrupted, line for line, timing aside.
 
 Real signals, in fresh processes, on the maze: PAIRED+REJECT+GRAD (the default tier) and GRAD-only
 (``-m slow``), stopped by SIGTERM, continued with the command zone prints, then killed by SIGKILL
-and resumed again. Every variant that spans the teacher table (``variants.SPANNING``: each
+and resumed again (that last resume in the test's process, beside the uninterrupted run). Every variant that spans the teacher table (``variants.SPANNING``: each
 algorithm's every ZONE variant on the first world of each kind of loop, its richest on every other
 world; ``-m slow``) runs the same command line in the test's own process, and its run directory
 is copied the moment SIGKILL would land: the files a killed process leaves (what is on disk;
@@ -22,7 +22,7 @@ import jax
 import pytest
 
 from variants import SPANNING, Variant, cli_flags, printed_resume_command, rows_of, tiny, \
-    train_until, zone_train
+    train_until
 from zone import cli
 from zone.run import files
 from zone.run.files import CHECKPOINT_NAME, read_checkpoint_header
@@ -53,13 +53,14 @@ def assert_killed_past_its_checkpoint(run_dir, rows: int) -> None:
 
 def kill_then_resume(args: list[str], run_dir, rows: int) -> None:
     """Kills ``zone train ARGS`` the moment its log holds ``rows`` rows, then resumes it with
-    the same command plus ``--resume`` (where not already there) to the end."""
+    the same command plus ``--resume`` (where not already there) to the end: in this process,
+    where the uninterrupted run compiled the programs (what a killed process leaves is on disk;
+    a dead process's lock is dropped)."""
     killed = train_until("SIGKILL", rows, *args)
     assert killed.returncode == -signal.SIGKILL, killed.stderr
     assert_killed_past_its_checkpoint(run_dir, rows)
     again = args if "--resume" in args else [*args, "--resume"]
-    resumed = zone_train(*again)
-    assert resumed.returncode == 0, resumed.stderr
+    assert cli.main(["train", *again]) == 0
 
 
 def run_copying_the_killed_files(monkeypatch, args: list[str], run_dir, killed_dir,
