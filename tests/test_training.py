@@ -50,11 +50,18 @@ def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path)
     config = tiny(Variant("dr", "maze", "reject"), 2)
     Trainer(config, tmp_path / "first", progress=False).run()
     compiled = []
-    jax.monitoring.register_event_duration_secs_listener(
-        lambda event, seconds, fun_name="", **_: compiled.append(fun_name)
-        if event.endswith("backend_compile_duration") else None)
-    other_seed = Trainer(replace_nested(config, {"seed": 1}), tmp_path / "second", progress=False)
-    other_seed.run()
+
+    def listen(event, seconds, fun_name="", **_):
+        if event.endswith("backend_compile_duration"):
+            compiled.append(fun_name)
+
+    jax.monitoring.register_event_duration_secs_listener(listen)
+    try:
+        other_seed = Trainer(replace_nested(config, {"seed": 1}), tmp_path / "second",
+                             progress=False)
+        other_seed.run()
+    finally:
+        jax.monitoring.unregister_event_duration_listener(listen)
     # Neither the chunk of updates nor the held-out evaluation is compiled again (the eager
     # initialisation's LSTM scan is: each initialisation traces a scan of its own).
     assert "jit(chunk)" not in compiled and "jit(run_episodes)" not in compiled, compiled
