@@ -135,9 +135,12 @@ def report(figures: Path) -> None:
             ours, theirs = scores(sides["zone"], metric), scores(sides["jaxued"], metric)
             a, b = (stratified_bootstrap_ci(s, samples=SAMPLES) for s in (ours, theirs))
             d = difference_ci(ours, theirs, samples=SAMPLES)
+            said = verdict(d[1], d[2])
+            if not ours.any() and not theirs.any():
+                said += " (every score 0 on both sides: no evidence either way)"
             lines.append(f"| {algo} | {label} | {a[0]:.3f} [{a[1]:.3f}, {a[2]:.3f}] | "
                          f"{b[0]:.3f} [{b[1]:.3f}, {b[2]:.3f}] | {d[0]:+.3f} [{d[1]:+.3f}, "
-                         f"{d[2]:+.3f}] | {verdict(d[1], d[2])} |")
+                         f"{d[2]:+.3f}] | {said} |")
     print("\n".join(lines))
     if curves:
         plot(curves, figures)
