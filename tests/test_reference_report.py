@@ -1,7 +1,7 @@
 """The JaxUED comparison's analysis (``experiments/reference/report.py``) by hand-worked
 examples: the plan's verdict rule at its margin, each score's window, JaxUED's rollout records
-read as zone's metrics, and a table whose held-out scores are all 0 saying it holds no
-evidence."""
+read as zone's metrics, and a table whose held-out intervals are [0, 0] on both sides calling
+itself a floor."""
 
 from __future__ import annotations
 
@@ -54,7 +54,7 @@ def test_jaxued_rollouts_read_as_solve_rate_and_return_per_finished_episode(repo
     assert curves["held_out"] == {"A": [(61, 0.5)]}
 
 
-def test_a_table_of_zeros_says_it_holds_no_evidence(report, tmp_path, monkeypatch, capsys):
+def test_a_table_of_zeros_calls_itself_a_floor(report, tmp_path, monkeypatch, capsys):
     def zone_run(folder: Path, solve: float) -> None:
         folder.mkdir(parents=True)
         rows = [{"update": u, "student/solve_rate": solve, "student/return": solve / 2,
@@ -83,5 +83,7 @@ def test_a_table_of_zeros_says_it_holds_no_evidence(report, tmp_path, monkeypatc
     assert "| dr | training solve rate | 0.500 [0.500, 0.500] | 0.500 [0.500, 0.500] | " \
            "+0.000 [+0.000, +0.000] | same |" in table
     assert "| dr | held-out solve rate |" in table
-    assert "same (every score 0 on both sides: no evidence either way) |" in table
+    assert "same (a floor: 0 of 3 zone scores and 0 of 3 JaxUED scores above 0) |" in table
+    # Training scores above 0 are no floor.
+    assert table.count("a floor") == 1
     assert (tmp_path / "figures" / "curves.png").stat().st_size > 1000

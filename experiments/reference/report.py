@@ -136,8 +136,10 @@ def report(figures: Path) -> None:
             a, b = (stratified_bootstrap_ci(s, samples=SAMPLES) for s in (ours, theirs))
             d = difference_ci(ours, theirs, samples=SAMPLES)
             said = verdict(d[1], d[2])
-            if not ours.any() and not theirs.any():
-                said += " (every score 0 on both sides: no evidence either way)"
+            if max(a[2], b[2]) == 0:
+                # Both sides' intervals are [0, 0]: a floor, which says nothing of agreement.
+                said += (f" (a floor: {int((ours > 0).sum())} of {ours.size} zone scores and "
+                         f"{int((theirs > 0).sum())} of {theirs.size} JaxUED scores above 0)")
             lines.append(f"| {algo} | {label} | {a[0]:.3f} [{a[1]:.3f}, {a[2]:.3f}] | "
                          f"{b[0]:.3f} [{b[1]:.3f}, {b[2]:.3f}] | {d[0]:+.3f} [{d[1]:+.3f}, "
                          f"{d[2]:+.3f}] | {said} |")
