@@ -41,59 +41,29 @@ __all__ = ["Trainer", "build_curriculum", "updates_for", "seed_dir", "NonFiniteE
            "forget_programs"]
 
 
-class _Programs:
-    """The loops this process has built, by config, and each loop's compiled programs, so that
-    Trainers of one config (a sweep's seeds run one after another, a run and its resume, a
-    test's reference run and the run it checks) trace and compile its programs once. A loop is
-    built from its config with the seed set to 0: the seed draws only the initial state, never
-    a program. The ``KEPT`` loops used last are kept; ``forget_programs`` lets all of them go."""
-
-    KEPT = 4
-
-    def __init__(self):
-        self.loops: dict[str, object] = {}
-        self.compiled: dict[tuple, object] = {}
-
-    def loop(self, config: TrainConfig):
-        key = json.dumps(config_lib.to_dict(dataclasses.replace(config, seed=0)), sort_keys=True,
-                         default=str)
-        loop = self.loops.pop(key, None)
-        if loop is None:
-            loop = build_curriculum(dataclasses.replace(config, seed=0))
-        self.loops[key] = loop
-        for old in list(self.loops)[:-self.KEPT]:
-            self._drop(self.loops.pop(old))
-        return loop
-
-    def program(self, loop, name, state, build):
-        """``build()`` (a function of the state) compiled for ``state``'s shapes, once per loop
-        that this process keeps (a loop it does not keep, as a test's wrapped one, is compiled
-        each time it is asked: its Trainer keeps the program)."""
-        kept = any(loop is known for known in self.loops.values())
-        key = (id(loop), name, jax.tree_util.tree_structure(state),
-               tuple((leaf.shape, leaf.dtype) for leaf in jax.tree_util.tree_leaves(state)))
-        if kept and key in self.compiled:
-            return self.compiled[key]
-        program = jax.jit(build()).lower(state).compile()
-        if kept:
-            self.compiled[key] = program
-        return program
-
-    def _drop(self, loop) -> None:
-        for key in [k for k in self.compiled if k[0] == id(loop)]:
-            del self.compiled[key]
-
-    def forget(self) -> None:
-        self.loops.clear()
-        self.compiled.clear()
+# The loops this process has built, by config, each with its compiled programs, so that Trainers
+# of one config (a sweep's seeds run one after another, a run and its resume, a test's reference
+# run and the runs it checks) trace and compile them once. A loop is built from its config with the
+# seed set to 0: the seed draws only the initial state, never a program. The last KEPT_LOOPS
+# configs used are kept.
+_LOOPS: dict[str, tuple[object, dict]] = {}
+KEPT_LOOPS = 4
 
 
-_PROGRAMS = _Programs()
+def _shared_loop(config: TrainConfig) -> tuple[object, dict]:
+    """``config``'s loop and the dict of its compiled programs, built once per process."""
+    program_config = dataclasses.replace(config, seed=0)
+    key = json.dumps(config_lib.to_dict(program_config), sort_keys=True, default=str)
+    entry = _LOOPS.pop(key, None) or (build_curriculum(program_config), {})
+    _LOOPS[key] = entry
+    for old in list(_LOOPS)[:-KEPT_LOOPS]:
+        del _LOOPS[old]
+    return entry
 
 
 def forget_programs() -> None:
     """Lets go of the loops and compiled programs this process keeps for its next Trainers."""
-    _PROGRAMS.forget()
+    _LOOPS.clear()
 
 
 def _every_chunks(updates: int, chunk: int) -> int:
@@ -126,10 +96,9 @@ class Trainer:
         else:
             self.runs = [SeedRun(config, run_dir)]
         self.kind = kind(config)
-        self.curriculum = _PROGRAMS.loop(config)
+        self.curriculum, self._compiled = _shared_loop(config)
         self.num_updates = updates_for(config, self.curriculum)
         self.chunk = min(config.updates_per_chunk, self.num_updates)
-        self._compiled: dict[tuple, object] = {}
         self._locks = [FolderLock(run.run_dir, "zone train") for run in self.runs]
         try:
             for lock in self._locks:
@@ -304,12 +273,14 @@ class Trainer:
         return self._program(("chunk", length), build)
 
     def _program(self, name, build):
-        """``build()`` compiled for the state's shapes, once per Trainer (and once per process
-        where the process keeps the loop, ``_Programs``)."""
-        key = (id(self.curriculum), name)
+        """``build()`` compiled for the state, kept with the loop for its other Trainers."""
+        # Keyed by the loop itself too (a test may wrap the trainer's loop after construction);
+        # the entry holds that loop, so its id is not reused while the entry lives.
+        key = (id(self.curriculum), len(self.runs) if self.batched else None, name)
         if key not in self._compiled:
-            self._compiled[key] = _PROGRAMS.program(self.curriculum, name, self.state, build)
-        return self._compiled[key]
+            self._compiled[key] = (self.curriculum,
+                                   jax.jit(build()).lower(self.state).compile())
+        return self._compiled[key][1]
 
     def evaluate(self, update: int, i: int = 0) -> dict:
         """Held-out evaluation of the i-th seed's protagonist (the loop kind's: solve rates on
