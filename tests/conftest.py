@@ -21,7 +21,9 @@ where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same prog
 op): a compiler fault, so not used. Where this JAX does not know the flags, the tier compiles as
 users do."""
 
+import contextlib
 import gc
+import io
 import os
 import subprocess
 import sys
@@ -84,12 +86,16 @@ def recorded_numbers(request):
 def reference_run(tmp_path_factory):
     """A finished ``zone train`` run of ``variants.TINY_FLAGS`` (200 updates), made once and
     shared by the files that read it (the driver's and the run-safety checks, one worker's:
-    ``SAME_GROUP``): tests copy it before they change it."""
+    ``SAME_GROUP``): tests copy it before they change it. It runs in the worker's process
+    (``cli.main``, as the ``zone`` script calls it), so the tests that train the same config
+    after it reuse its compiled programs; the tests of a ``zone`` process start their own."""
+    import zone.cli as cli
     from variants import TINY_FLAGS
     run_dir = tmp_path_factory.mktemp("runs") / "reference"
-    result = subprocess.run([sys.executable, "-m", "zone.cli", "train", *TINY_FLAGS, "--run-dir",
-                             str(run_dir)], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        status = cli.main(["train", *TINY_FLAGS, "--run-dir", str(run_dir)])
+    assert status == 0, err.getvalue()
     return run_dir
 
 

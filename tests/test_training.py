@@ -203,14 +203,16 @@ def test_existing_run_is_not_overwritten(reference_run, capsys):
 
 def test_student_learns_small_mazes():
     """On 5x5 mazes with 3 random walls the student reaches >= 0.9 solve rate on fresh levels
-    in 150 updates (0.96-0.98 with seeds 0-2; 0.18 before)."""
+    in 300 updates of two PPO epochs (0.97-0.98 with seeds 0-2; 0.18 before). Two epochs, not
+    the default five: the epochs are unrolled, and five took twice as long to compile as 150
+    more updates take to run."""
     config = replace_nested(TrainConfig(), {
-        "total_steps": 16 * 64 * 150,
+        "total_steps": 16 * 64 * 300,
         "num_levels": 16,
         "maze": {"height": 5, "width": 5, "max_steps": 40},
         "dr": {"num_walls": 3},
         "student": {"lstm_size": 32},
-        "ppo": {"num_steps": 64, "learning_rate": 1e-3, "entropy_coef": 0.01},
+        "ppo": {"num_steps": 64, "learning_rate": 1e-3, "entropy_coef": 0.01, "epochs": 2},
         "eval": {"mazes": ("TrivialMaze",), "episodes": 8, "every": 1000},
         "updates_per_chunk": 50, "checkpoint_every": 1000, "images_every": 1000,
         "tensorboard": False,
