@@ -60,7 +60,11 @@ class RecordingLearner(ppo.PPOLearner):
 def test_robust_plr_never_updates_on_a_new_level(algo, robust):
     curriculum = build_curriculum(small(algo))
     calls: list = []
-    curriculum.learner = RecordingLearner(curriculum.learner, calls)
+    if robust:
+        # A batch Robust PLR's students skip must cost no PPO pass: the learner's runs are
+        # counted. (A program with a host callback is never cached, so PLR, whose students
+        # train on every batch, reads that from its parameters alone.)
+        curriculum.learner = RecordingLearner(curriculum.learner, calls)
     update = jax.jit(curriculum.update)
     state = curriculum.init(jax.random.PRNGKey(0))
     kinds = []
@@ -69,8 +73,8 @@ def test_robust_plr_never_updates_on_a_new_level(algo, robust):
         new_state, metrics, _ = update(state)
         jax.block_until_ready(new_state)
         replayed = bool(metrics["teacher/replayed"])
-        learned = len(calls) > before
         moved = not params_equal(state.students.params, new_state.students.params)
+        learned = len(calls) > before if robust else moved
         kinds.append(replayed)
         # Robust PLR: the learner runs, and the parameters move, exactly on replayed batches.
         assert learned == moved == (replayed or not robust)
