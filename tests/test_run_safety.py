@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import tensorboardX
 
 import command_line
 from test_training import TINY, without_timing
@@ -374,7 +375,15 @@ def test_a_failed_metrics_write_stops_in_one_line(tmp_path, monkeypatch, capsys)
             raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(path))
         return real_open(path, mode, *args, **kwargs)
 
+    def failing_close(writer):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
     monkeypatch.setattr(files, "open", open_, raising=False)
+    # On a full disk closing the loggers fails too (tensorboard's last flush), with no file
+    # named: the first failure is the one the line reports. (It once read "a file: No space
+    # left on device", when the real full disk's first failure was the metrics' or the
+    # checkpoint's.)
+    monkeypatch.setattr(tensorboardX.SummaryWriter, "close", failing_close)
     status, stderr = in_process(capsys, "train", *TINY, "--run-dir", str(tmp_path / "run"))
     line = one_line(stderr)
     assert status == 2 and "metrics.jsonl" in line and "EACCES" in line

@@ -96,9 +96,14 @@ class SeedRun:
                 self.wandb.log(finite_only(row), step=row["update"])
 
     def close(self) -> None:
-        """Closes the loggers (idempotent)."""
-        if self.writer is not None:
-            self.writer.close()
-        if self.wandb is not None:
-            self.wandb.finish()
-        self.writer = self.wandb = None
+        """Closes the loggers (idempotent); a failed last write of tensorboard's raises
+        RunFileError naming ``tb/``."""
+        writer, wandb_run, self.writer, self.wandb = self.writer, self.wandb, None, None
+        try:
+            if writer is not None:
+                writer.close()
+        except OSError as err:
+            raise file_error(err, self.run_dir / "tb") from None
+        finally:
+            if wandb_run is not None:
+                wandb_run.finish()

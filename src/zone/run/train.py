@@ -13,6 +13,7 @@ SIGINT or SIGTERM answered by a checkpoint at the end of the current chunk.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -105,17 +106,26 @@ class Trainer:
                 lock.acquire()
             self.state, self.start_update = self._initial_state(resume)
         except BaseException:
-            self.close()
+            self._close_after_failure()
             raise
         self._state_paths = float_leaf_paths(self.state)
 
     def close(self) -> None:
         """Closes the loggers and lets the run directories go (``run`` does at its end);
-        idempotent."""
-        for run in self.runs:
-            run.close()
-        for lock in self._locks:
-            lock.release()
+        idempotent. The directories are let go even where a logger fails to close."""
+        try:
+            for run in self.runs:
+                run.close()
+        finally:
+            for lock in self._locks:
+                lock.release()
+
+    def _close_after_failure(self) -> None:
+        """``close`` while an error is on its way up. That error is the one to report: on a full
+        disk closing the loggers fails too (tensorboard's last flush, naming no file), and its
+        error would take the first one's place."""
+        with contextlib.suppress(Exception):
+            self.close()
 
     @property
     def seeds(self) -> list[int]:
@@ -154,9 +164,12 @@ class Trainer:
             for lock in self._locks:
                 lock.acquire()
             with StopOnSignal(self.handle_signals) as stop:
-                return self._train(stop)
-        finally:
-            self.close()
+                result = self._train(stop)
+        except BaseException:
+            self._close_after_failure()
+            raise
+        self.close()
+        return result
 
     def _train(self, stop: "StopOnSignal") -> dict:
         config, steps_per_update = self.config, self.curriculum.steps_per_update
