@@ -60,8 +60,14 @@ def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path)
         other_seed = Trainer(replace_nested(config, {"seed": 1}), tmp_path / "second",
                              progress=False)
         other_seed.run()
+        # The first run resumed to go twice as far: its length is not part of its programs.
+        longer = Trainer(replace_nested(config, {"rounds": 2 * config.rounds}),
+                         tmp_path / "first", resume=True, progress=False)
+        longer.run()
     finally:
         jax.monitoring.unregister_event_duration_listener(listen)
+    assert longer.curriculum is other_seed.curriculum
+    assert len(rows_of(tmp_path / "first")) == 4
     # Neither the chunk of updates nor the held-out evaluation is compiled again (the eager
     # initialisation's LSTM scan is: each initialisation traces a scan of its own).
     assert "jit(chunk)" not in compiled and "jit(run_episodes)" not in compiled, compiled

@@ -45,15 +45,19 @@ __all__ = ["Trainer", "build_curriculum", "updates_for", "seed_dir", "NonFiniteE
 # The loops this process has built, by config, each with its compiled programs, so that Trainers
 # of one config (a sweep's seeds run one after another, a run and its resume, a test's reference
 # run and the runs it checks) trace and compile them once. A loop is built from its config with the
-# seed set to 0: the seed draws only the initial state, never a program. The last KEPT_LOOPS
-# configs used are kept.
+# seed set to 0 (the seed draws only the initial state, never a program) and the fields a resumed
+# run may change at their defaults (RESUMABLE_CHANGES: the run's length and its loggers, which no
+# loop reads), so a run resumed to go further reuses its programs. The last KEPT_LOOPS configs
+# used are kept.
 _LOOPS: dict[str, tuple[object, dict]] = {}
 KEPT_LOOPS = 4
+_DEFAULTS = TrainConfig()
 
 
 def _shared_loop(config: TrainConfig) -> tuple[object, dict]:
     """``config``'s loop and the dict of its compiled programs, built once per process."""
-    program_config = dataclasses.replace(config, seed=0)
+    program_config = dataclasses.replace(config, seed=0, **{
+        name: getattr(_DEFAULTS, name) for name in RESUMABLE_CHANGES})
     key = json.dumps(config_lib.to_dict(program_config), sort_keys=True, default=str)
     entry = _LOOPS.pop(key, None) or (build_curriculum(program_config), {})
     _LOOPS[key] = entry
