@@ -89,8 +89,9 @@ def test_the_stacked_resamples_give_the_numbers_of_one_resample_at_a_time():
 # test_sweep's tiny DR and DR+REJECT sweep (the same programs, compiled once in a cold suite),
 # held out on two mazes: every part of the maze page, DR+REJECT's rejection rate in the ZONE
 # figure. The page's grad-norm panel and PAIRED's variant names are test_report_tables.py's.
-SPEC = TINY.replace('"eval.mazes" = ["TrivialMaze"]', '"eval.mazes" = ["TrivialMaze", "TrivialMaze2"]')
-assert SPEC != TINY
+# The sweep's own tiny spec (two held-out mazes), so that its cells' programs, compiled by the
+# sweep's tests on the same worker (conftest.SAME_GROUP), serve the report's runs too.
+SPEC = TINY
 
 
 @pytest.fixture(scope="module")
