@@ -151,11 +151,11 @@ VARIANT_FILES = {"test_resume_every_loop.py", "test_seed_independence.py",
 # processes). Every other file's tests run on one worker, so that its module fixtures are computed
 # once (``--dist loadgroup``, each file its own group).
 SPREAD = {"test_ant_curriculum.py", "test_docs.py::test_the_block_runs"}
-# Files that read one session fixture (``reference_run``), or train the same tiny sweep
-# (``test_sweep.TINY``), run as one group: a single worker makes the fixture, or compiles the
-# sweep's programs once.
+# Files that read one session fixture (``reference_run``), or train the same tiny runs (the
+# sweep's ``test_sweep.TINY``, the point mass's PAIRED runs), run as one group: a single worker
+# makes the fixture, or compiles the runs' programs once.
 SAME_GROUP = {"test_run_safety.py": "test_training.py", "test_study_logs.py": "test_sweep.py",
-              "test_report.py": "test_sweep.py"}
+              "test_report.py": "test_sweep.py", "test_domain_report.py": "test_domain_curriculum.py"}
 
 
 @pytest.hookimpl(tryfirst=True)
