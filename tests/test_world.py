@@ -49,13 +49,15 @@ def test_maze_task_metrics_by_hand():
     solvable = Level.from_str("..#\n>.G\n...")          # 1 wall of 9, path of 2 cells
     walled_in = Level.from_str(">#G\n##.\n...")         # 3 walls, the goal out of reach
     levels = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), solvable, walled_in)
-    metrics = Maze().task_metrics(levels)
+    # Compiled, as the loop calls it (one program, not each operation's own).
+    task_metrics = jax.jit(Maze().task_metrics)
+    metrics = task_metrics(levels)
     assert float(metrics["wall_fraction"]) == pytest.approx(4 / 18)
     assert float(metrics["solvable_fraction"]) == 0.5
     from zone.envs.maze.solver import solve
     assert float(metrics["shortest_path"]) == float(solve(solvable).path_length)
     only_walled = jax.tree_util.tree_map(lambda x: x[1:], levels)
-    assert np.isnan(float(Maze().task_metrics(only_walled)["shortest_path"]))
+    assert np.isnan(float(task_metrics(only_walled)["shortest_path"]))
 
 
 def test_a_world_step_ends_an_episode_in_place_and_the_replay_wrapper_starts_the_next():
