@@ -126,10 +126,12 @@ def _tiny_dr(new_level: bool):
 
 
 def test_a_finished_episode_starts_on_a_fresh_level_and_a_running_one_keeps_its_own():
+    # Each piece compiled, as the loop runs it (one program each, not every operation's own).
     env, teacher = Maze(max_steps=2), _tiny_dr(True)
-    levels, _ = teacher.propose(jax.random.PRNGKey(0), (), 3)
-    _, state = jax.vmap(env.reset_to_level)(jax.random.split(jax.random.PRNGKey(1), 3), levels)
-    step = jax.vmap(with_new_episodes(env, lambda k: teacher.sample_level(k, ())))
+    levels, _ = jax.jit(teacher.propose, static_argnums=2)(jax.random.PRNGKey(0), (), 3)
+    reset = jax.jit(jax.vmap(env.reset_to_level))
+    _, state = reset(jax.random.split(jax.random.PRNGKey(1), 3), levels)
+    step = jax.jit(jax.vmap(with_new_episodes(env, lambda k: teacher.sample_level(k, ()))))
     turn = jnp.zeros(3, jnp.int32)                    # turning never reaches the goal
     keys = jax.random.split(jax.random.PRNGKey(2), 3)
     _, state, _, done, _ = step(keys, state, turn)
@@ -138,12 +140,13 @@ def test_a_finished_episode_starts_on_a_fresh_level_and_a_running_one_keeps_its_
     keys = jax.random.split(jax.random.PRNGKey(3), 3)
     obs, state, _, done, _ = step(keys, state, turn)
     assert done.all()                                 # the time limit of 2 steps
-    fresh = jax.vmap(lambda k: teacher.sample_level(jax.random.fold_in(k, NEW_EPISODE_STREAM), ()))(keys)
+    fresh = jax.jit(jax.vmap(
+        lambda k: teacher.sample_level(jax.random.fold_in(k, NEW_EPISODE_STREAM), ())))(keys)
     for name in ("wall_map", "goal_pos", "agent_pos", "agent_dir"):
         np.testing.assert_array_equal(getattr(state.level, name), getattr(fresh, name))
     assert not np.array_equal(state.level.wall_map, levels.wall_map)
     np.testing.assert_array_equal(state.agent_pos, fresh.agent_pos)
-    expected_obs, _ = jax.vmap(env.reset_to_level)(keys, fresh)
+    expected_obs, _ = reset(keys, fresh)
     np.testing.assert_array_equal(obs.image, expected_obs.image)
 
 
@@ -155,12 +158,16 @@ def _random_policy(params, obs, resets, carry):
 @pytest.mark.parametrize("new_level", [False, True])
 def test_rollout_bookkeeping_when_levels_change_inside_a_rollout(new_level):
     env, teacher = Maze(max_steps=12), _tiny_dr(new_level)
-    levels, _ = teacher.propose(jax.random.PRNGKey(5), (), 16)
+    levels, _ = jax.jit(teacher.propose, static_argnums=2)(jax.random.PRNGKey(5), (), 16)
     next_level = (lambda k: teacher.sample_level(k, ())) if new_level else None
-    trajectory, end = collect_on_tasks(jax.random.PRNGKey(6), env, _random_policy, None,
-                                       (), levels, 64, next_level)
-    stats = episode_stats(trajectory)
-    metrics = student_metrics("student", stats)
+
+    @jax.jit   # as the loop runs it: one program, not every operation's own
+    def rollout(key, levels):
+        trajectory, end = collect_on_tasks(key, env, _random_policy, None, (), levels, 64,
+                                           next_level)
+        return trajectory, end, student_metrics("student", episode_stats(trajectory))
+
+    trajectory, end, metrics = rollout(jax.random.PRNGKey(6), levels)
 
     # The same numbers by hand: every episode that ended inside the rollout, in any slot.
     rewards, done, solved = (np.asarray(x) for x in (trajectory.rewards, trajectory.done,
