@@ -180,14 +180,16 @@ def test_sfl_keeps_the_most_learnable_candidates():
         evaluated.update(n=n, steps=num_steps, batch=batch_size)
         return scores.replace(teacher_reward=teacher.reward(scores), teacher_mask=jnp.ones(n, bool))
 
-    teacher_state, metrics = teacher.refresh(jax.random.PRNGKey(1), state.teacher, evaluate)
+    # Compiled, as the trainer runs a refresh (``evaluate`` records the sizes it is traced with).
+    teacher_state, metrics = jax.jit(lambda key, teacher_state: teacher.refresh(
+        key, teacher_state, evaluate))(jax.random.PRNGKey(1), state.teacher)
     assert evaluated == {"n": 16, "steps": 16, "batch": 8}
     # p(1 - p) is highest nearest p = 1/2: candidates 6..9 of 16 (p = 0.375 ... 0.5625).
     np.testing.assert_allclose(np.sort(np.asarray(teacher_state.scores)),
                                np.sort([p * (1 - p) for p in np.arange(6, 10) / 16]), rtol=1e-6)
     assert float(metrics["learnable_share"]) == pytest.approx(15 / 16)
     # Half of each update's levels come from the kept set.
-    levels, _ = teacher.propose(jax.random.PRNGKey(2), teacher_state, K)
+    levels, _ = jax.jit(teacher.propose, static_argnums=2)(jax.random.PRNGKey(2), teacher_state, K)
     kept = [level_buffer_index(teacher_state.levels, index(levels, i)) for i in range(K)]
     assert all(j >= 0 for j in kept[:K // 2])
 

@@ -93,10 +93,11 @@ def test_fisher_vector_product_and_cg_match_the_analytic_natural_gradient():
 
     v = np.random.default_rng(2).normal(size=ACT_DIM * OBS_DIM)
     damped = fisher + DAMPING * np.eye(len(v))
-    np.testing.assert_allclose(product(jnp.asarray(v, jnp.float32)), damped @ v,
+    # Compiled, as TRPO's update runs them (one program each, not every operation's own).
+    np.testing.assert_allclose(jax.jit(product)(jnp.asarray(v, jnp.float32)), damped @ v,
                                rtol=1e-4, atol=1e-6)
 
-    g = jax.grad(lambda f: obj.loss_and_kl(f)[0])(obj.flat)
+    g = jax.jit(jax.grad(lambda f: obj.loss_and_kl(f)[0]))(obj.flat)
     np.testing.assert_allclose(g, gradient, rtol=1e-4, atol=1e-6)
     natural = jax.jit(lambda b: trpo.conjugate_gradient(product, b, iters=10))(g)
     np.testing.assert_allclose(natural, np.linalg.solve(damped, gradient), rtol=1e-3, atol=1e-5)
