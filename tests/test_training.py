@@ -75,6 +75,14 @@ def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path)
     # Another config is another loop.
     assert Trainer(replace_nested(config, {"num_levels": 2}), tmp_path / "third",
                    progress=False).curriculum is not other_seed.curriculum
+    # A learning rate annealed over the run's updates reads the run's length: there a longer
+    # run is another loop.
+    linear = replace_nested(config, {"ppo": {"lr_schedule": "linear"}})
+    for rounds in (2, 4):
+        trainer = Trainer(replace_nested(linear, {"rounds": rounds}), tmp_path / f"linear{rounds}",
+                          progress=False)
+        assert trainer.curriculum.learner.config.anneal_updates == rounds
+        trainer.close()
 
 
 def test_run_directory_layout(reference_run):

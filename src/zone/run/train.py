@@ -30,7 +30,7 @@ from zone.run.files import CHECKPOINT_NAME, CheckpointError, save_checkpoint, wr
 from zone.run.guards import (NonFiniteError, RunInterrupted, StopOnSignal, finite_leaves,
                              float_leaf_paths, nonfinite_error)
 from zone.run.lock import FolderLock
-from zone.run.loops import EVAL_STREAM, build_curriculum, kind, updates_for
+from zone.run.loops import EVAL_STREAM, build_curriculum, kind, updates_for, with_schedule_lengths
 from zone.run.seed_run import RESUMABLE_CHANGES, SeedRun, seed_dir
 
 TIMING_FIELDS = ("sps", "time")
@@ -46,9 +46,10 @@ __all__ = ["Trainer", "build_curriculum", "updates_for", "seed_dir", "NonFiniteE
 # of one config (a sweep's seeds run one after another, a run and its resume, a test's reference
 # run and the runs it checks) trace and compile them once. A loop is built from its config with the
 # seed set to 0 (the seed draws only the initial state, never a program) and the fields a resumed
-# run may change at their defaults (RESUMABLE_CHANGES: the run's length and its loggers, which no
-# loop reads), so a run resumed to go further reuses its programs. The last KEPT_LOOPS configs
-# used are kept.
+# run may change at their defaults (RESUMABLE_CHANGES: the run's length and its loggers), so a
+# run resumed to go further reuses its programs. The run's length is read first where a loop
+# needs it (a linear learning-rate schedule annealed over the run's updates). The last
+# KEPT_LOOPS configs used are kept.
 _LOOPS: dict[str, tuple[object, dict]] = {}
 KEPT_LOOPS = 4
 _DEFAULTS = TrainConfig()
@@ -56,7 +57,7 @@ _DEFAULTS = TrainConfig()
 
 def _shared_loop(config: TrainConfig) -> tuple[object, dict]:
     """``config``'s loop and the dict of its compiled programs, built once per process."""
-    program_config = dataclasses.replace(config, seed=0, **{
+    program_config = dataclasses.replace(with_schedule_lengths(config), seed=0, **{
         name: getattr(_DEFAULTS, name) for name in RESUMABLE_CHANGES})
     key = json.dumps(config_lib.to_dict(program_config), sort_keys=True, default=str)
     entry = _LOOPS.pop(key, None) or (build_curriculum(program_config), {})
