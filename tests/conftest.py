@@ -16,7 +16,8 @@ half the time, with floats that may differ from a user's build in the last bits.
 numbers a user's build recorded (the golden files, a checkpoint from before the move) therefore
 compare within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit
 in every other selection (``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which
-compile as users do. Level 0 would compile faster still, but its programs turn SAC's parameters NaN
+compile as users do, on the machine that recorded them (``tests/golden.py: machine``; another CPU
+moves the last bits too, and compares within the same tolerance). Level 0 would compile faster still, but its programs turn SAC's parameters NaN
 where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same program runs op by
 op): a compiler fault, so not used. Where this JAX does not know the flags, the tier compiles as
 users do."""
@@ -72,14 +73,22 @@ def pytest_configure(config):
 
 # How far the test flags moved a recorded run's metrics (the default golden runs and the resumed
 # checkpoint of before the move: at most 8e-8 relative, 3.1e-6 absolute on a policy loss near 0).
+# Another CPU moves them as little (XLA compiles for the host's instruction set and caches:
+# relative 2e-7 on the first update's gradient norm, on a machine with AVX-512 against the
+# recording one), and the same tolerance serves there.
 TEST_FLAGS_TOLERANCE = {"rtol": 1e-4, "atol": 1e-5}
 
 
 @pytest.fixture
 def recorded_numbers(request):
     """How to compare metrics with those a user's build recorded: ``{}`` (bit for bit) where
-    this selection compiles as users do, else ``TEST_FLAGS_TOLERANCE``."""
-    return {} if compiles_as_users_do(request.config) else TEST_FLAGS_TOLERANCE
+    this selection compiles as users do on the machine that recorded them (the test module's
+    ``RECORDING_MACHINE`` file, ``golden.recorded_on_this_machine``), else
+    ``TEST_FLAGS_TOLERANCE``."""
+    from golden import recorded_on_this_machine
+    bit_for_bit = (compiles_as_users_do(request.config)
+                   and recorded_on_this_machine(request.module.RECORDING_MACHINE))
+    return {} if bit_for_bit else TEST_FLAGS_TOLERANCE
 
 
 @pytest.fixture(scope="session")

@@ -7,12 +7,23 @@ to change none of them (``tests/test_golden_metrics.py``).
 
 Record only on purpose, on the code whose numbers are the reference, never to make a failing
 check pass. Today's files were recorded on commit 0d17b60, the code before the package was laid
-out by job, with this file and ``variants.py`` copied into its checkout.
+out by job, with this file (as of e5510af) and ``variants.py`` copied into its checkout.
+
+A recording's floats are those of the machine that computed them: XLA compiles for the host's
+CPU (its instruction set, the cache sizes its matrix products block for), so another CPU rounds
+some operations differently and a run there moves the last bits. ``record`` therefore writes
+``tests/golden/MACHINE.json``, the recording machine's ``machine()``; the tests compare bit for
+bit on that machine and within a tolerance on any other (``conftest.recorded_numbers``). The
+first files (2026-12-22) named no machine, and on another CPU (2026-12-24, AVX-512) 26 of their
+29 runs differed in the last bits: they were recorded again there from 0d17b60, and the moved
+code's runs equal them bit for bit.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
+import platform
 import sys
 import tempfile
 from pathlib import Path
@@ -28,6 +39,37 @@ GOLDEN_VARIANTS = tuple(v for v in VARIANTS if v.world == "maze") + (
     Variant("goalgan", "point-umaze", "none"), Variant("goalgan", "point-umaze", "reject"),
     Variant("goalgan", "ant", "none"), Variant("paired", "point-mass", "none"),
     Variant("goalgan", "point-mass", "none"))
+
+
+MACHINE_PATH = GOLDEN / "MACHINE.json"
+
+
+def machine() -> dict:
+    """What decides a compiled program's floats on this machine: the CPU (its name, cache size
+    and instruction-set flags, from ``/proc/cpuinfo`` where Linux gives it) and jaxlib."""
+    import jaxlib
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    fields = {}
+    for line in lines:   # the first processor's fields: the others' are the same
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    flags = " ".join(sorted(fields.get("flags", "").split()))
+    return {"cpu": {"name": fields.get("model name", platform.processor() or platform.machine()),
+                    "cache": fields.get("cache size", ""),
+                    "flags": hashlib.sha256(flags.encode()).hexdigest()[:16]},
+            "jaxlib": jaxlib.__version__}
+
+
+def recorded_on_this_machine(machine_path: Path = MACHINE_PATH) -> bool:
+    """Whether ``machine_path`` (a recording's ``machine()``) names this machine as the one that
+    recorded it: False where there is no such file."""
+    try:
+        return json.loads(Path(machine_path).read_text()) == machine()
+    except (OSError, ValueError):
+        return False
 
 
 def golden_path(variant: Variant) -> Path:
@@ -66,10 +108,12 @@ def main(argv: list[str]) -> int:
     command, ids = argv[0], set(argv[1:])
     chosen = [v for v in GOLDEN_VARIANTS if not ids or v.id in ids]
     failed = 0
+    if command == "record":
+        GOLDEN.mkdir(exist_ok=True)
+        MACHINE_PATH.write_text(json.dumps(machine(), indent=1, sort_keys=True) + "\n")
     for variant in chosen:
         rows = run_rows(variant)
         if command == "record":
-            GOLDEN.mkdir(exist_ok=True)
             golden_path(variant).write_text("".join(json.dumps(r, sort_keys=True) + "\n"
                                                     for r in rows))
             print(f"recorded {golden_path(variant).name}: {len(rows)} rows")

@@ -7,7 +7,10 @@ Made with ``variants.tiny(variant, 4)`` and ``Trainer(...).run()`` in a checkout
 checkpoint is the state's arrays by their paths in the tree (flax's serialisation), so moving a
 class to another module does not change it, and this test keeps it so. The default tier compares
 within ``conftest.py``'s ``TEST_FLAGS_TOLERANCE`` (its programs compile with the test flags, the
-saved updates were computed as users' are), every other selection bit for bit."""
+saved updates were computed as users' are), every other selection bit for bit on the machine
+that saved them (``RECORDING_MACHINE``), within the tolerance on any other: these were saved on
+a machine the folder does not name, so within the tolerance everywhere (their resumed rows
+moved by at most 2e-7 relative on a machine with another CPU)."""
 
 import shutil
 from pathlib import Path
@@ -20,6 +23,9 @@ from zone.run.files import read_checkpoint_header
 from zone.run.train import Trainer
 
 SAVED = Path(__file__).with_name("data") / "before_the_move"
+# The machine that saved them (``golden.machine()``), for conftest.recorded_numbers: none is
+# named, so every machine compares within the tolerance.
+RECORDING_MACHINE = SAVED / "MACHINE.json"
 DEFAULT_TIER = {"paired-maze-reject+grad"}
 VARIANTS = (Variant("paired", "maze", "reject+grad"), Variant("goalgan", "point-umaze", "reject"),
             Variant("paired", "point-mass", "none"), Variant("goalgan", "point-mass", "none"))
