@@ -46,7 +46,7 @@ def test_same_seed_same_metrics(reference_run, tmp_path, capsys):
     assert without_timing(MetricsLog(other / "metrics.jsonl").read()) != without_timing(first)
 
 
-def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path):
+def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path, capsys):
     config = tiny(Variant("dr", "maze", "reject"), 2)
     Trainer(config, tmp_path / "first", progress=False).run()
     compiled = []
@@ -76,13 +76,20 @@ def test_trainers_of_one_config_share_its_programs_and_not_its_numbers(tmp_path)
     assert Trainer(replace_nested(config, {"num_levels": 2}), tmp_path / "third",
                    progress=False).curriculum is not other_seed.curriculum
     # A learning rate annealed over the run's updates reads the run's length: there a longer
-    # run is another loop.
+    # run is another loop, and resuming one to go further says that its schedule moved.
     linear = replace_nested(config, {"ppo": {"lr_schedule": "linear"}})
-    for rounds in (2, 4):
-        trainer = Trainer(replace_nested(linear, {"rounds": rounds}), tmp_path / f"linear{rounds}",
-                          progress=False)
-        assert trainer.curriculum.learner.config.anneal_updates == rounds
-        trainer.close()
+    short = Trainer(linear, tmp_path / "linear", progress=False)
+    assert short.curriculum.learner.config.anneal_updates == 2
+    short.run()
+    capsys.readouterr()
+    for rounds, moved in ((2, False), (4, True)):
+        resumed = Trainer(replace_nested(linear, {"rounds": rounds}), tmp_path / "linear",
+                          resume=True, progress=False)
+        assert resumed.curriculum.learner.config.anneal_updates == rounds
+        resumed.close()
+        warned = capsys.readouterr().err
+        assert ("now anneals over 4 updates, where this run's first updates annealed over 2"
+                in warned) == moved, warned
 
 
 def test_run_directory_layout(reference_run):

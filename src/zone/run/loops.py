@@ -165,6 +165,15 @@ def with_schedule_lengths(config: TrainConfig) -> TrainConfig:
     return replace_nested(config, changes)
 
 
+def schedule_lengths(config: TrainConfig) -> tuple[int, ...]:
+    """The updates each learner's linear learning-rate schedule anneals over (``PPO_FIELDS``'
+    order; 0 where a learner's rate is constant)."""
+    resolved = with_schedule_lengths(config)
+    return tuple(field_at(resolved, path).anneal_updates
+                 if field_at(resolved, path).lr_schedule == "linear" else 0
+                 for path in PPO_FIELDS)
+
+
 def updates_for(config: TrainConfig, loop: Optional[Loop] = None) -> int:
     """The number of updates a run of ``config`` trains: ``rounds``, or total_steps rounded up
     to updates; ``loop``, the config's loop where it is already built."""
