@@ -5,14 +5,12 @@ its checkpoints, and its tensorboard and W&B loggers. A several-seed run keeps o
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
-from zone.run.loops import schedule_lengths
 from zone.run.files import (CONFIG_NAME, GOALS_NAME, METRICS_NAME, RUN_INFO_NAME, CheckpointError,
                             MetricsLog, checkpoint_candidates, file_error, finite_only,
                             load_latest_checkpoint, remove_stale_temporaries, run_info,
@@ -51,7 +49,6 @@ class SeedRun:
             (run_dir / "images").mkdir(exist_ok=True)   # a folder copied without its pictures
             self.log.truncate_after(update)
             self.goals.truncate_after(update)
-            self._say_if_the_schedule_moved(run_dir / CONFIG_NAME)
             config_lib.save(self.config, run_dir / CONFIG_NAME)
             return state, update
         if not resume and (checkpoint_candidates(run_dir) or self.log.path.exists()):
@@ -65,21 +62,6 @@ class SeedRun:
         write_atomic(run_dir / RUN_INFO_NAME,
                      json.dumps(run_info(self.config.variant), indent=2).encode())
         return fresh, 0
-
-    def _say_if_the_schedule_moved(self, saved: Path) -> None:
-        """One line where a run resumed at another length has a learning rate annealed over the
-        run's length: its updates from here follow the new length's schedule, those before it
-        the old one's, so it matches no uninterrupted run of either length."""
-        try:
-            before = schedule_lengths(config_lib.load(saved))
-        except ValueError:   # a folder copied without its config: nothing to compare
-            return
-        now = schedule_lengths(self.config)
-        if before != now:
-            print(f"zone: warning: {self.run_dir}: the learning rate now anneals over {max(now)} "
-                  f"updates, where this run's first updates annealed over {max(before)}: it will "
-                  f"match no uninterrupted run (--ppo.anneal-updates keeps one schedule)",
-                  file=sys.stderr)
 
     def open_loggers(self, start_step: int) -> None:
         """tensorboard (``tb/``) and, with ``--wandb``, a W&B run that a resumed run continues."""

@@ -17,6 +17,7 @@ import contextlib
 import dataclasses
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -26,11 +27,13 @@ import numpy as np
 
 from zone.run import config as config_lib
 from zone.run.config import TrainConfig
-from zone.run.files import CHECKPOINT_NAME, CheckpointError, save_checkpoint, write_atomic
+from zone.run.files import (CHECKPOINT_NAME, CONFIG_NAME, CheckpointError, save_checkpoint,
+                            write_atomic)
 from zone.run.guards import (NonFiniteError, RunInterrupted, StopOnSignal, finite_leaves,
                              float_leaf_paths, nonfinite_error)
 from zone.run.lock import FolderLock
-from zone.run.loops import EVAL_STREAM, build_curriculum, kind, updates_for, with_schedule_lengths
+from zone.run.loops import (EVAL_STREAM, build_curriculum, kind, schedule_lengths, updates_for,
+                            with_schedule_lengths)
 from zone.run.seed_run import RESUMABLE_CHANGES, SeedRun, seed_dir
 
 TIMING_FIELDS = ("sps", "time")
@@ -148,6 +151,8 @@ class Trainer:
         # anew (16 s for the tiny PAIRED of the tests on a busy 2-core machine); eager, each
         # operation's small program is cached. Its numbers are bit-for-bit the jitted ones, and
         # its peak memory is lower (the paper's PAIRED: 1.55 GB against 1.90 GB).
+        if resume:
+            self._say_if_the_schedule_moved()
         init = self.curriculum.init
         started = [run.start(init(jax.random.PRNGKey(run.config.seed)), resume) for run in self.runs]
         updates = {update for _, update in started}
@@ -160,6 +165,22 @@ class Trainer:
             return started[0][0], started[0][1]
         return (jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *(s for s, _ in started)),
                 updates.pop())
+
+    def _say_if_the_schedule_moved(self) -> None:
+        """One line where a run resumed at another length has a learning rate annealed over the
+        run's length: its updates from here follow the new length's schedule, those before it
+        the old one's, so it matches no uninterrupted run of either length. Read before the
+        seeds' ``start`` writes the new config over the saved one."""
+        try:
+            before = schedule_lengths(config_lib.load(self.runs[0].run_dir / CONFIG_NAME))
+        except ValueError:   # a folder copied without its config: nothing to compare
+            return
+        now = schedule_lengths(self.config)
+        if before != now:
+            print(f"zone: warning: {self.run_dir}: the learning rate now anneals over {max(now)} "
+                  f"updates, where this run's first updates annealed over {max(before)}: it will "
+                  f"match no uninterrupted run (--ppo.anneal-updates keeps one schedule)",
+                  file=sys.stderr)
 
     # -- the loop -----------------------------------------------------------------------------
 
