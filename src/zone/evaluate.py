@@ -120,32 +120,42 @@ def domain_evaluation(key, params, apply_fn: Callable, world, episodes: int,
 
 
 @functools.partial(jax.jit, static_argnames=("apply_fn", "world", "greedy"))
-def _episode_step(key, params, obs, state, policy_carry, first, *, apply_fn: Callable, world,
-                  greedy: bool):
-    act_key, env_key = jax.random.split(key)
-    policy, _, policy_carry = apply_fn(params, add_time_axis(add_time_axis(obs)),
-                                       first[None, None], policy_carry)
-    action = act(act_key, policy[0, 0], greedy)
-    obs, state, _, done, _ = world.step(env_key, state, action)
-    return obs, state, policy_carry, done
+def _play_episode(key, params, initial_carry, task, *, apply_fn: Callable, world, greedy: bool):
+    """One episode on ``task`` as one compiled loop that stops when it ends. Returns the world
+    states stacked in a (max_steps + 1, ...) buffer, start first, and how many of them it
+    filled (the rest are the start state again)."""
+    obs, state = world.reset_to_level(key, task)
+    buffer = jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(x, (world.max_steps + 1,) + x.shape), state)
+
+    def playing(carry):
+        *_, steps, done, _ = carry
+        return (steps < world.max_steps) & ~done
+
+    def step(carry):
+        key, obs, state, policy_carry, steps, _, buffer = carry
+        key, step_key = jax.random.split(key)
+        act_key, env_key = jax.random.split(step_key)
+        policy, _, policy_carry = apply_fn(params, add_time_axis(add_time_axis(obs)),
+                                           (steps == 0)[None, None], policy_carry)
+        action = act(act_key, policy[0, 0], greedy)
+        obs, state, _, done, _ = world.step(env_key, state, action)
+        buffer = jax.tree_util.tree_map(lambda b, x: b.at[steps + 1].set(x), buffer, state)
+        return key, obs, state, policy_carry, steps + 1, done, buffer
+
+    start = (key, obs, state, initial_carry, jnp.zeros((), jnp.int32), jnp.zeros((), jnp.bool_),
+             buffer)
+    *_, steps, _, buffer = jax.lax.while_loop(playing, step, start)
+    return buffer, steps + 1
 
 
 def episode_states(key, params, apply_fn: Callable, initial_carry, world, task,
                    greedy: bool = False) -> list:
-    """The world states of one episode on ``task``, start to end, for pictures and GIFs;
-    ``initial_carry`` is the policy's starting state for one environment."""
-    obs, state = world.reset_to_level(key, task)
-    states, policy_carry, first = [state], initial_carry, jnp.ones((), jnp.bool_)
-    for _ in range(world.max_steps):
-        key, step_key = jax.random.split(key)
-        obs, state, policy_carry, done = _episode_step(
-            step_key, params, obs, state, policy_carry, first, apply_fn=apply_fn, world=world,
-            greedy=greedy)
-        first = jnp.zeros((), jnp.bool_)
-        states.append(state)
-        if bool(done):
-            break
-    return states
+    """The world states of one episode on ``task``, start to end (host arrays), for pictures
+    and GIFs; ``initial_carry`` is the policy's starting state for one environment."""
+    buffer, length = jax.device_get(_play_episode(key, params, initial_carry, task,
+                                                  apply_fn=apply_fn, world=world, greedy=greedy))
+    return [jax.tree_util.tree_map(lambda b: b[t], buffer) for t in range(int(length))]
 
 
 def print_eval_table(results: dict[str, float], title: str) -> None:
