@@ -110,8 +110,8 @@ def env_steps_per_second(num_envs: int, num_steps: int = 1000) -> float:
     env, editor = Maze(), Editor(13, 13, 25)
     keys = jax.random.split(jax.random.PRNGKey(0), num_envs)
     cells = jax.random.randint(jax.random.PRNGKey(1), (num_envs, editor.num_steps), 0, editor.num_cells)
-    levels = jax.vmap(editor.build)(keys, cells)
-    _, states = jax.vmap(env.reset_to_level)(keys, levels)
+    # Compiled, as a run builds its levels: the build op by op is most of this benchmark's time.
+    _, states = jax.jit(jax.vmap(lambda k, c: env.reset_to_level(k, editor.build(k, c))))(keys, cells)
 
     @jax.jit
     def run(states, key):
