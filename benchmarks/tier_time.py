@@ -32,10 +32,12 @@ TEST_COMMAND = [sys.executable, "-m", "pytest"]
 
 
 def matmul_peak() -> float:
-    """The machine's fp32 matmul peak now, in GFLOP/s, as ``zone bench --what matmul`` reads it."""
-    done = subprocess.run([sys.executable, "-m", "zone.cli", "bench", "--what", "matmul"],
+    """The machine's fp32 matmul peak now, in GFLOP/s: ``zone bench --what matmul``'s 2048^3
+    reading (``zone.bench.matmul_rate``), in a process of its own, as the tier's workers are."""
+    done = subprocess.run([sys.executable, "-c", "from zone.bench import matmul_rate; "
+                           "print(matmul_rate(2048, 2048, 2048))"],
                           capture_output=True, text=True, check=True)
-    return float(re.search(r"2048\^3:\s+([\d.]+)", done.stdout).group(1))
+    return float(done.stdout)
 
 
 def run_tier(clone: Path, cache: Path, log: Path) -> tuple[float, str]:

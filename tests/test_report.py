@@ -91,13 +91,12 @@ def test_the_stacked_resamples_give_the_numbers_of_one_resample_at_a_time():
 # figure. The page's grad-norm panel and PAIRED's variant names are test_report_tables.py's.
 # The sweep's own tiny spec (two held-out mazes), so that its cells' programs, compiled by the
 # sweep's tests on the same worker (conftest.SAME_GROUP), serve the report's runs too.
-SPEC = TINY
 
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     root = tmp_path_factory.mktemp("report")
-    (root / "spec.toml").write_text(SPEC)
+    (root / "spec.toml").write_text(TINY)
     for command in (["sweep", str(root / "spec.toml"), "--out", str(root / "runs"), "--no-progress"],
                     ["report", str(root / "runs"), "-o", str(root / "out")]):
         assert cli.main(command) == 0, command

@@ -169,9 +169,8 @@ def schedule_lengths(config: TrainConfig) -> tuple[int, ...]:
     """The updates each learner's linear learning-rate schedule anneals over (``PPO_FIELDS``'
     order; 0 where a learner's rate is constant)."""
     resolved = with_schedule_lengths(config)
-    return tuple(field_at(resolved, path).anneal_updates
-                 if field_at(resolved, path).lr_schedule == "linear" else 0
-                 for path in PPO_FIELDS)
+    learners = (field_at(resolved, path) for path in PPO_FIELDS)
+    return tuple(ppo.anneal_updates if ppo.lr_schedule == "linear" else 0 for ppo in learners)
 
 
 def updates_for(config: TrainConfig, loop: Optional[Loop] = None) -> int:
