@@ -174,7 +174,13 @@ def test_penalty_rule_follows_the_reference(penalty_search, scale, nan_at, penal
         map(float, reference_penalty_search(constraint_of, penalty)))
 
 
-def test_mask_equals_fitting_on_the_counted_half(baseline, data, fit):
+def test_mask_equals_fitting_on_the_counted_half(data):
+    # Three L-BFGS iterations: the fit moves its predictions by about 0.2 of the returns' spread,
+    # while the two layouts (whose sums run in different orders) stay within 1e-7 of it. The
+    # full 20 amplify that rounding through their line searches and stopping tests, by up to
+    # 1e-2 on another instruction set or compiler level, so they could not be held tightly.
+    baseline = GaussianMLPBaseline(OBS_DIM, lbfgs_iters=3)
+    fit = jax.jit(baseline.fit)
     obs, returns, time = data
     rng = np.random.default_rng(2)
     wide_obs = rng.normal(size=(T, 2 * B, OBS_DIM)).astype(np.float32)
@@ -189,9 +195,12 @@ def test_mask_equals_fitting_on_the_counted_half(baseline, data, fit):
     probe = rng.normal(size=(64, OBS_DIM)).astype(np.float32)
     predicted_masked = np.asarray(baseline.predict(masked, probe, np.zeros(64, np.int32)))
     predicted_half = np.asarray(baseline.predict(half, probe, np.zeros(64, np.int32)))
-    # Not bitwise: the sums run over different layouts, and 20 L-BFGS steps amplify rounding.
-    np.testing.assert_allclose(predicted_masked, predicted_half, atol=5e-3 * returns.std())
-    for name in ("x_mean", "x_std", "y_mean", "y_std", "penalty"):
+    moved = np.asarray(baseline.predict(half.replace(params=start.params, log_std=start.log_std),
+                                        probe, np.zeros(64, np.int32)))
+    assert np.abs(predicted_half - moved).max() > 0.05 * returns.std()   # the fit did move
+    np.testing.assert_allclose(predicted_masked, predicted_half, atol=1e-5 * returns.std())
+    for name in ("x_mean", "x_std", "y_mean", "y_std", "penalty", "loss_before", "loss_after",
+                 "mean_kl"):
         np.testing.assert_allclose(getattr(masked, name), getattr(half, name), rtol=1e-5,
                                    err_msg=name)
     # No counted step: nothing to fit, the state stays as it was.
