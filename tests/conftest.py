@@ -10,17 +10,21 @@ kept every program it met reached the kernel's limit
 ("Unable to allocate section memory", an abort or a segmentation fault).
 
 The default tier (``-m 'not slow'``, the ``addopts``) compiles with ``TEST_XLA_FLAGS``: LLVM's
-optimisation level 1 and XLA's older loop emitters for fused operations, not XLA's defaults. XLA
-optimises the same programs the same way; only their machine code is emitted differently, in about
-half the time, with floats that may differ from a user's build in the last bits. The checks against
-numbers a user's build recorded (the golden files, a checkpoint from before the move) therefore
-compare within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit
-in every other selection (``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which
-compile as users do, on the machine that recorded them (``tests/golden.py: machine``; another CPU
-moves the last bits too, and compares within the same tolerance). Level 0 would compile faster still, but its programs turn SAC's parameters NaN
-where the defaults' do not (JAX's ``debug_nans`` finds no NaN when the same program runs op by
-op): a compiler fault, so not used. Where this JAX does not know the flags, the tier compiles as
-users do."""
+optimisation level 0, XLA's older loop emitters for fused operations, and machine code for SSE4.2
+at most, not XLA's defaults. XLA optimises the same programs the same way (PAIRED's tiny update
+is the same optimised HLO, line for line, under these flags and under level 1); only their machine
+code is emitted differently, in about a third of the defaults' time (that update: 2.6 s against
+4.9 s at level 1 with the older emitters, 15.9 s with XLA's defaults), running somewhat slower,
+with floats that may differ from a user's build in the last bits. The checks against numbers a
+user's build recorded (the golden files, a checkpoint from before the move) therefore compare
+within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit in every
+other selection (``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which compile as
+users do, on the machine that recorded them (``tests/golden.py: machine``; another CPU moves the
+last bits too, and compares within the same tolerance). Level 0 emitting AVX or AVX-512 code
+turns SAC's parameters NaN on the point mass (Goal GAN's run there, its report's runs) where
+level 0 for SSE4.2, level 1 and the defaults do not, and JAX's ``debug_nans`` finds no NaN when
+the same program runs op by op: a compiler fault, so the tier's code stops at SSE4.2. Where this
+JAX does not know the flags, the tier compiles as users do."""
 
 import contextlib
 import gc
@@ -40,7 +44,8 @@ os.environ.setdefault("ZONE_JAX_CACHE_MIN_SECONDS", "0")
 enable_compilation_cache()
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
-TEST_XLA_FLAGS = "--xla_backend_optimization_level=1 --xla_cpu_use_fusion_emitters=false"
+TEST_XLA_FLAGS = ("--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false "
+                  "--xla_cpu_max_isa=SSE4_2")
 DEFAULT_TIER = "not slow"
 # What the user set, kept before the default tier adds its flags (the workers inherit both).
 os.environ.setdefault("ZONE_USERS_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
@@ -71,8 +76,10 @@ def pytest_configure(config):
         os.environ["XLA_FLAGS"] = f"{os.environ['ZONE_USERS_XLA_FLAGS']} {TEST_XLA_FLAGS}".strip()
 
 
-# How far the test flags moved a recorded run's metrics (the default golden runs and the resumed
-# checkpoint of before the move: at most 8e-8 relative, 3.1e-6 absolute on a policy loss near 0).
+# How far the test flags move a recorded run's metrics: on the default golden runs, at most 0.28
+# of this tolerance (3.1e-6 absolute on an entropy of 3.2, 2.8e-6 on a policy loss near 0,
+# relative 9e-5 on a loss of 0.004: within the absolute term), on an AVX2 machine
+# other than the recording one, where the flags and the CPU move them together.
 # Another CPU moves them as little (XLA compiles for the host's instruction set and caches:
 # relative 2e-7 on the first update's gradient norm, on a machine with AVX-512 against the
 # recording one), and the same tolerance serves there.
