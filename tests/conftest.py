@@ -13,8 +13,9 @@ The default tier (``-m 'not slow'``, the ``addopts``) compiles with ``TEST_XLA_F
 optimisation level 0, XLA's older loop emitters for fused operations, and machine code for SSE4.2
 at most, not XLA's defaults. XLA optimises the same programs the same way (PAIRED's tiny update
 is the same optimised HLO, line for line, under these flags and under level 1); only their machine
-code is emitted differently, in about a third of the defaults' time (that update: 2.6 s against
-4.9 s at level 1 with the older emitters, 15.9 s with XLA's defaults), running somewhat slower,
+code is emitted differently, in about a fifth of the defaults' time (that update: 2.6 s against
+4.9 s at level 1 with the older emitters, measured together; at a slower moment level 0 took
+3.0 s and XLA's defaults 15.9 s), running somewhat slower,
 with floats that may differ from a user's build in the last bits. The checks against numbers a
 user's build recorded (the golden files, a checkpoint from before the move) therefore compare
 within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit in every
