@@ -15,10 +15,9 @@ at most, not XLA's defaults. XLA optimises the same programs the same way (PAIRE
 is the same optimised HLO, line for line, under these flags and under level 1); only their machine
 code is emitted differently, in about a fifth of the defaults' time (that update: 2.6 s against
 4.9 s at level 1 with the older emitters, measured together; at a slower moment level 0 took
-3.0 s and XLA's defaults 15.9 s), running somewhat slower,
-with floats that may differ from a user's build in the last bits. The checks against numbers a
-user's build recorded (the golden files, a checkpoint from before the move) therefore compare
-within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit in every
+3.0 s and XLA's defaults 15.9 s), running somewhat slower, with floats that may differ from a
+user's build in the last bits. The checks against numbers a user's build recorded (the golden
+files, a checkpoint from before the move) therefore compare within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit in every
 other selection (``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which compile as
 users do, on the machine that recorded them (``tests/golden.py: machine``; another CPU moves the
 last bits too, and compares within the same tolerance). Level 0 emitting AVX or AVX-512 code
@@ -79,8 +78,8 @@ def pytest_configure(config):
 
 # How far the test flags move a recorded run's metrics: on the default golden runs, at most 0.28
 # of this tolerance (3.1e-6 absolute on an entropy of 3.2, 2.8e-6 on a policy loss near 0,
-# relative 9e-5 on a loss of 0.004: within the absolute term), on an AVX2 machine
-# other than the recording one, where the flags and the CPU move them together.
+# relative 9e-5 on a loss of 0.004: within the absolute term), on an AVX2 machine other than
+# the recording one, where the flags and the CPU move them together.
 # Another CPU moves them as little (XLA compiles for the host's instruction set and caches:
 # relative 2e-7 on the first update's gradient norm, on a machine with AVX-512 against the
 # recording one), and the same tolerance serves there.

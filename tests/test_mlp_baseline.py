@@ -193,11 +193,13 @@ def test_mask_equals_fitting_on_the_counted_half(data):
     masked = fit(start, wide_obs, wide_returns, np.zeros((T, 2 * B), np.int32), mask)
     half = fit(start, obs, returns, time, jnp.ones((T, B)))
     probe = rng.normal(size=(64, OBS_DIM)).astype(np.float32)
-    predicted_masked = np.asarray(baseline.predict(masked, probe, np.zeros(64, np.int32)))
-    predicted_half = np.asarray(baseline.predict(half, probe, np.zeros(64, np.int32)))
-    moved = np.asarray(baseline.predict(half.replace(params=start.params, log_std=start.log_std),
-                                        probe, np.zeros(64, np.int32)))
-    assert np.abs(predicted_half - moved).max() > 0.05 * returns.std()   # the fit did move
+
+    def predicted(state):
+        return np.asarray(baseline.predict(state, probe, np.zeros(64, np.int32)))
+
+    predicted_masked, predicted_half = predicted(masked), predicted(half)
+    unfitted = predicted(half.replace(params=start.params, log_std=start.log_std))
+    assert np.abs(predicted_half - unfitted).max() > 0.05 * returns.std()   # the fit did move
     np.testing.assert_allclose(predicted_masked, predicted_half, atol=1e-5 * returns.std())
     for name in ("x_mean", "x_std", "y_mean", "y_std", "penalty", "loss_before", "loss_after",
                  "mean_kl"):
