@@ -9,6 +9,9 @@ within a day, and the same tests' summed time by 2.2x with it. A wall time means
 the readings beside it (FACTS.md's figures were measured at about 240 GFLOP/s). The clone's own
 ``src`` is put first on ``PYTHONPATH``, so it is the clone's code that runs, not the checkout's
 editable install. ``--keep`` keeps the clone, its cache and the two logs (their paths are printed).
+Beside each time it prints where the test processes' JAX time went (``jax_time.py``, loaded
+through ``PYTEST_PLUGINS``, so the command stays the README's): tracing, lowering, compiling or
+reading the cache, summed over the workers, against the workers' summed time.
 """
 
 from __future__ import annotations
@@ -23,7 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+BENCHMARKS = Path(__file__).resolve().parent
+sys.path.insert(0, str(BENCHMARKS))
+from jax_time import DIRECTORY, summed  # noqa: E402
 from soak import machine  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,11 +45,13 @@ def matmul_peak() -> float:
     return float(done.stdout)
 
 
-def run_tier(clone: Path, cache: Path, log: Path) -> tuple[float, str]:
-    """The default tier in ``clone`` with ``cache`` as its compilation cache: (wall seconds,
-    pytest's last line)."""
-    env = {**os.environ, "ZONE_JAX_CACHE": str(cache),
-           "PYTHONPATH": os.pathsep.join(filter(None, [str(clone / "src"),
+def run_tier(clone: Path, cache: Path, log: Path, jax_time: Path) -> tuple[float, str]:
+    """The default tier in ``clone`` with ``cache`` as its compilation cache, its processes'
+    JAX time written to ``jax_time``: (wall seconds, pytest's last line)."""
+    jax_time.mkdir()
+    env = {**os.environ, "ZONE_JAX_CACHE": str(cache), "PYTEST_PLUGINS": "jax_time",
+           DIRECTORY: str(jax_time),
+           "PYTHONPATH": os.pathsep.join(filter(None, [str(clone / "src"), str(BENCHMARKS),
                                                        os.environ.get("PYTHONPATH")]))}
     start = time.perf_counter()
     with open(log, "w") as out:
@@ -53,6 +60,15 @@ def run_tier(clone: Path, cache: Path, log: Path) -> tuple[float, str]:
     seconds = time.perf_counter() - start
     summary = [line for line in log.read_text().splitlines() if re.search(r"\d+ (passed|failed)", line)]
     return seconds, (summary[-1].strip("= ") if summary else f"pytest exited {done.returncode}")
+
+
+def breakdown(jax_time: Path) -> str:
+    """Where the workers' time went, as one line: JAX's kinds of work, each in seconds, with
+    its count of programs and its share of the workers' summed session time."""
+    kinds, sessions = summed(jax_time)
+    parts = [f"{kind} {seconds:.0f} s ({count:,}, {seconds / sessions:.0%})"
+             for kind, (seconds, count) in kinds.items()] if sessions else []
+    return f"workers' time {sessions:.0f} s: " + "; ".join(parts)
 
 
 def minutes(seconds: float) -> str:
@@ -74,12 +90,14 @@ def main() -> None:
     print(f"machine: {machine()}")
     print(f"tree: {tree}")
     readings = [matmul_peak()]
-    cold, cold_summary = run_tier(clone, cache, work / "cold.log")
+    cold, cold_summary = run_tier(clone, cache, work / "cold.log", work / "cold-jax")
     readings.append(matmul_peak())
-    warm, warm_summary = run_tier(clone, cache, work / "warm.log")
+    warm, warm_summary = run_tier(clone, cache, work / "warm.log", work / "warm-jax")
     readings.append(matmul_peak())
     print(f"cold (empty cache): {minutes(cold)}  ({cold_summary})")
+    print(f"  {breakdown(work / 'cold-jax')}")
     print(f"warm (same clone):  {minutes(warm)}  ({warm_summary})")
+    print(f"  {breakdown(work / 'warm-jax')}")
     print("matmul peak before, between, after: "
           + ", ".join(f"{r:.0f}" for r in readings) + " GFLOP/s")
     if args.keep:
