@@ -24,7 +24,8 @@ DIRECTORY = "ZONE_JAX_TIME_DIR"
 
 _seconds: collections.Counter = collections.Counter()
 _counts: collections.Counter = collections.Counter()
-_started: list[float] = []
+# Pytest imports the plugin as its session starts.
+_STARTED = time.perf_counter()
 
 
 def _record(event: str, duration: float, **_) -> None:
@@ -34,9 +35,8 @@ def _record(event: str, duration: float, **_) -> None:
 
 
 def pytest_configure(config) -> None:
-    import jax
+    import jax   # here, not above: tier_time.py imports ``summed`` and needs no jax
 
-    _started.append(time.perf_counter())
     jax.monitoring.register_event_duration_secs_listener(_record)
 
 
@@ -46,7 +46,7 @@ def pytest_sessionfinish(session) -> None:
         worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
         (Path(directory) / f"{worker}.json").write_text(
             json.dumps({"seconds": _seconds, "counts": _counts,
-                        "session": time.perf_counter() - _started[0]}))
+                        "session": time.perf_counter() - _STARTED}))
 
 
 def summed(directory: Path) -> tuple[dict[str, tuple[float, int]], float]:

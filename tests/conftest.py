@@ -17,14 +17,15 @@ code is emitted differently, in about a fifth of the defaults' time (that update
 4.9 s at level 1 with the older emitters, measured together; at a slower moment level 0 took
 3.0 s and XLA's defaults 15.9 s), running somewhat slower, with floats that may differ from a
 user's build in the last bits. The checks against numbers a user's build recorded (the golden
-files, a checkpoint from before the move) therefore compare within ``TEST_FLAGS_TOLERANCE`` there (the ``recorded_numbers`` fixture), and bit for bit in every
-other selection (``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which compile as
-users do, on the machine that recorded them (``tests/golden.py: machine``; another CPU moves the
-last bits too, and compares within the same tolerance). Level 0 emitting AVX or AVX-512 code
-turns SAC's parameters NaN on the point mass (Goal GAN's run there, its report's runs) where
-level 0 for SSE4.2, level 1 and the defaults do not, and JAX's ``debug_nans`` finds no NaN when
-the same program runs op by op: a compiler fault, so the tier's code stops at SSE4.2. Where this
-JAX does not know the flags, the tier compiles as users do."""
+files, a checkpoint from before the move) therefore compare within ``TEST_FLAGS_TOLERANCE``
+there (the ``recorded_numbers`` fixture), and bit for bit in every other selection
+(``-m slow``, ``-m ''``) or with ``ZONE_TEST_XLA=production``, which compile as users do, on the
+machine that recorded them (``tests/golden.py: machine``; another CPU moves the last bits too,
+and compares within the same tolerance). Level 0 emitting AVX, AVX2 or AVX-512 code turns SAC's
+parameters NaN on the point mass (Goal GAN's run there, its report's runs) where level 0 for
+SSE4.2, level 1 and the defaults do not, and JAX's ``debug_nans`` finds no NaN when the same
+program runs op by op: a compiler fault, so the tier's code stops at SSE4.2. Where this JAX does
+not know the flags, the tier compiles as users do."""
 
 import contextlib
 import gc
