@@ -84,6 +84,12 @@ def test_the_stacked_resamples_give_the_numbers_of_one_resample_at_a_time():
     low, high = np.percentile(loop, [2.5, 97.5])
     assert stats.probability_of_improvement_ci(x, y) == (stats.probability_of_improvement(x, y),
                                                          low, high)
+    # One group's interval by a loop over its draws, a resample at a time.
+    draws = np.random.default_rng(0)
+    loop = [stats.iqm(np.take_along_axis(x, draws.integers(0, 5, size=x.shape), 0))
+            for _ in range(stats.BOOTSTRAP_SAMPLES)]
+    low, high = np.percentile(loop, [2.5, 97.5])
+    assert stats.stratified_bootstrap_ci(x) == (stats.iqm(x), low, high)
 
 
 # test_sweep's tiny DR and DR+REJECT sweep (the same programs, compiled once in a cold suite),

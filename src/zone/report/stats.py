@@ -47,7 +47,7 @@ def stratified_bootstrap_ci(scores, statistic: Callable = iqm, samples: int = BO
     with replacement independently for every task."""
     scores = np.asarray(scores, float)
     rng = np.random.default_rng(seed)
-    rows = np.stack([rng.integers(0, scores.shape[0], size=scores.shape) for _ in range(samples)])
+    rows = rng.integers(0, scores.shape[0], size=(samples, *scores.shape))
     stats = _of_each(statistic)(np.take_along_axis(scores[None], rows, axis=1))
     return (float(statistic(scores)), *_percentile_interval(stats, confidence))
 
@@ -116,9 +116,11 @@ def _two_group_ci(compare: Callable, compare_each: Callable, x, y, samples: int,
     of each pair of resamples, stacked)."""
     x, y = np.asarray(x, float), np.asarray(y, float)
     rng = np.random.default_rng(seed)
-    # Drawn a resample at a time, x's seeds then y's: the stream is the same whatever the sizes.
-    draws = [(rng.integers(0, x.shape[0], size=x.shape), rng.integers(0, y.shape[0], size=y.shape))
-             for _ in range(samples)]
-    xs = np.take_along_axis(x[None], np.stack([rx for rx, _ in draws]), axis=1)
-    ys = np.take_along_axis(y[None], np.stack([ry for _, ry in draws]), axis=1)
+    # Each resample's row holds x's seeds then y's, each element drawn below its own group's
+    # count: numpy draws them in that order, the stream of drawing x's then y's a resample at
+    # a time (in one call, not 2 x ``samples``).
+    bounds = np.concatenate([np.full(x.size, x.shape[0]), np.full(y.size, y.shape[0])])
+    draws = rng.integers(0, bounds, size=(samples, x.size + y.size))
+    xs = np.take_along_axis(x[None], draws[:, :x.size].reshape(samples, *x.shape), axis=1)
+    ys = np.take_along_axis(y[None], draws[:, x.size:].reshape(samples, *y.shape), axis=1)
     return (float(compare(x, y)), *_percentile_interval(compare_each(xs, ys), confidence))
