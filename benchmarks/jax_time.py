@@ -21,6 +21,9 @@ EVENTS = {"/jax/core/compile/jaxpr_trace_duration": "trace",
           "/jax/core/compile/backend_compile_duration": "compile or read the cache",
           "/jax/compilation_cache/cache_retrieval_time_sec": "of which read the cache"}
 DIRECTORY = "ZONE_JAX_TIME_DIR"
+# An event this long is a loop's update or chunk, not an eager operation's program: the large
+# ones are summed apart too, to tell the two costs apart.
+LARGE_SECONDS = 1.0
 
 _seconds: collections.Counter = collections.Counter()
 _counts: collections.Counter = collections.Counter()
@@ -28,10 +31,17 @@ _counts: collections.Counter = collections.Counter()
 _STARTED = time.perf_counter()
 
 
+def large(kind: str) -> str:
+    """The name of ``kind``'s events over ``LARGE_SECONDS``."""
+    return f"{kind}, over a second"
+
+
 def _record(event: str, duration: float, **_) -> None:
     if event in EVENTS:
-        _seconds[EVENTS[event]] += duration
-        _counts[EVENTS[event]] += 1
+        kind = EVENTS[event]
+        for kind in [kind, large(kind)] if duration > LARGE_SECONDS else [kind]:
+            _seconds[kind] += duration
+            _counts[kind] += 1
 
 
 def pytest_configure(config) -> None:
@@ -51,8 +61,9 @@ def pytest_sessionfinish(session) -> None:
 
 def summed(directory: Path) -> tuple[dict[str, tuple[float, int]], float]:
     """Each kind of JAX time summed over the processes' files in ``directory``, {kind: (seconds,
-    events)}, and the seconds the processes that ran tests spent in their sessions (the
-    workers', or the main process's where there were none)."""
+    events)}, each kind's events over ``LARGE_SECONDS`` again on their own, and the seconds the
+    processes that ran tests spent in their sessions (the workers', or the main process's where
+    there were none)."""
     seconds, counts, sessions = collections.Counter(), collections.Counter(), {}
     for path in sorted(directory.glob("*.json")):
         sums = json.loads(path.read_text())
@@ -60,5 +71,6 @@ def summed(directory: Path) -> tuple[dict[str, tuple[float, int]], float]:
         counts.update(sums["counts"])
         sessions[path.stem] = sums["session"]
     testing = [s for worker, s in sessions.items() if worker != "main"] or list(sessions.values())
-    return ({kind: (seconds[kind], counts[kind]) for kind in EVENTS.values() if kind in counts},
+    kinds = [name for kind in EVENTS.values() for name in (kind, large(kind))]
+    return ({kind: (seconds[kind], counts[kind]) for kind in kinds if kind in counts},
             sum(testing))
