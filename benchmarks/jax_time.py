@@ -38,8 +38,8 @@ def large(kind: str) -> str:
 
 def _record(event: str, duration: float, **_) -> None:
     if event in EVENTS:
-        kind = EVENTS[event]
-        for kind in [kind, large(kind)] if duration > LARGE_SECONDS else [kind]:
+        name = EVENTS[event]
+        for kind in [name, large(name)] if duration > LARGE_SECONDS else [name]:
             _seconds[kind] += duration
             _counts[kind] += 1
 

@@ -36,6 +36,9 @@ from soak import machine  # noqa: E402
 
 DURATION = re.compile(r"\s*([\d.]+)s (?:call|setup|teardown)\s+(\S+)")
 SHOWN = 15   # cases listed of those that could go
+# Added to a test's seconds when ranking by new lines per second, so that a test pytest gave no
+# duration (under its 0.005 s) ranks as very cheap rather than dividing by zero.
+UNTIMED_SECONDS = 0.01
 
 
 def measure(work: Path) -> tuple[dict[str, set], dict[str, float]]:
@@ -68,14 +71,11 @@ def movable_cases(lines: dict[str, set], seconds: dict[str, float]) -> list[str]
     """The parametrized cases that could go, slowest first: each leaves every line it runs to
     a test that stays, and its test keeps at least one case."""
     runs = collections.Counter(line for ran in lines.values() for line in ran)
-    cases = collections.defaultdict(list)
-    for test in lines:
-        if "[" in test:
-            cases[test.split("[")[0]].append(test)
-    kept = {name: len(tests) for name, tests in cases.items()}
+    cases = {test: test.split("[")[0] for test in lines if "[" in test}   # case -> its test
+    kept = collections.Counter(cases.values())
     moved = []
-    for test in sorted((t for ts in cases.values() for t in ts), key=lambda t: -seconds.get(t, 0)):
-        name = test.split("[")[0]
+    for test in sorted(cases, key=lambda t: -seconds.get(t, 0)):
+        name = cases[test]
         if kept[name] > 1 and all(runs[line] > 1 for line in lines[test]):
             moved.append(test)
             kept[name] -= 1
@@ -88,7 +88,8 @@ def greedy_cover(lines: dict[str, set], seconds: dict[str, float]) -> list[str]:
     then pruned of any whose lines the others run."""
     left, chosen = set().union(*lines.values()), []
     while left:
-        best = max(lines, key=lambda t: len(lines[t] & left) / (seconds.get(t, 0) + 0.01))
+        best = max(lines, key=lambda t: len(lines[t] & left)
+                   / (seconds.get(t, 0) + UNTIMED_SECONDS))
         chosen.append(best)
         left -= lines[best]
     runs = collections.Counter(line for test in chosen for line in lines[test])
